@@ -1,0 +1,1 @@
+"""Dataset layout, scene cards, loading and conversion."""

@@ -1,0 +1,1 @@
+"""File formats: COLMAP models (pycolmap), nerfstudio transforms.json, 3DGS PLY."""
