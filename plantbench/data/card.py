@@ -51,10 +51,10 @@ def infer_from_path(rel: Path) -> dict[str, str]:
     """
     out: dict[str, str] = {}
     for part in rel.parts:
-        for token in [part, *re.split(r"[_\-\s]+(?=\d{4})", part)]:
-            crop = normalise_crop(token)
-            if crop and "crop" not in out:
-                out["crop"] = crop
+        norm = "_" + re.sub(r"[^a-z0-9]+", "_", part.lower()).replace("soy_bean", "soybean") + "_"
+        for alias in sorted(_ALIASES, key=len, reverse=True):  # longest first: soybean_green before bean
+            if f"_{alias}_" in norm and "crop" not in out:
+                out["crop"] = _ALIASES[alias]
         m = re.search(r"(?:^|[_\-\s])(?:plant|p)[_\-]?(\d+)(?:$|[_\-\s])", part, re.I)
         if m and "plant" not in out:
             out["plant"] = f"plant{int(m.group(1)):02d}"

@@ -58,7 +58,7 @@ def read_model(sparse_dir: str | Path) -> tuple[dict[int, Camera], list[View], P
         name = cam.model.name
         if name not in CAMERA_MODELS:
             raise _unknown_model(sparse_dir / f"cameras.{ext}", name)
-        cameras[int(cid)] = Camera(name, cam.width, cam.height, tuple(np.asarray(cam.params)))
+        cameras[int(cid)] = from_pycolmap_camera(cam)
 
     views = []
     for iid, img in rec.images.items():
@@ -97,10 +97,7 @@ def write_model(sparse_dir: str | Path, cameras: dict[int, Camera], views: list[
     sparse_dir.mkdir(parents=True, exist_ok=True)
     rec = pycolmap.Reconstruction()
     for cid, cam in cameras.items():
-        pc = pycolmap.Camera.create_from_model_name(int(cid), cam.model, cam.fx, cam.width,
-                                                    cam.height)
-        pc.params = list(cam.params)
-        rec.add_camera_with_trivial_rig(pc)
+        rec.add_camera_with_trivial_rig(to_pycolmap_camera(cam, cid))
     point_index = {int(i): k for k, i in enumerate(points.ids)}
     observations: dict[int, list[tuple[int, int]]] = {}
     for k, v in enumerate(views):
@@ -199,3 +196,17 @@ def _find_corrupt_binary(sparse_dir: Path) -> Path | None:
         if not walk(p, rec):
             return p
     return None
+
+
+def to_pycolmap_camera(cam: Camera, camera_id: int = 1):
+    """Our Camera -> pycolmap.Camera (same model and parameters)."""
+    import pycolmap
+
+    pc = pycolmap.Camera.create_from_model_name(int(camera_id), cam.model, cam.fx, cam.width, cam.height)
+    pc.params = list(cam.params)
+    return pc
+
+
+def from_pycolmap_camera(pc) -> Camera:
+    """pycolmap.Camera -> our Camera."""
+    return Camera(pc.model.name, pc.width, pc.height, tuple(np.asarray(pc.params)))
