@@ -19,12 +19,14 @@ COMMANDS: dict[str, str] = {
     "info": "plantbench.cli.data:info",
     "convert": "plantbench.cli.data:convert",
     "demo": "plantbench.cli.demo:demo",
+    "weights": "plantbench.cli.metrics:weights",
 }
 
 HELP = {
     "info": "Print the dataset statistics (Table I) of a data root.",
     "convert": "Downscale, undistort and export a scene (COLMAP, 3DGS, nerfstudio).",
     "demo": "Run the benchmark end to end on the built-in tiny synthetic scene.",
+    "weights": "List, check and download the weight files of LPIPS, FID/KID and RAFT.",
 }
 
 
