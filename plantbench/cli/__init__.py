@@ -20,6 +20,8 @@ COMMANDS: dict[str, str] = {
     "convert": "plantbench.cli.data:convert",
     "demo": "plantbench.cli.demo:demo",
     "weights": "plantbench.cli.metrics:weights",
+    "eval": "plantbench.cli.eval:eval_cmd",
+    "report": "plantbench.cli.eval:report_cmd",
 }
 
 HELP = {
@@ -27,6 +29,8 @@ HELP = {
     "convert": "Downscale, undistort and export a scene (COLMAP, 3DGS, nerfstudio).",
     "demo": "Run the benchmark end to end on the built-in tiny synthetic scene.",
     "weights": "List, check and download the weight files of LPIPS, FID/KID and RAFT.",
+    "eval": "Fit a method on scenes x seeds, render, score; one run record per run (resumes).",
+    "report": "Tables (md, LaTeX, CSV) and per-iteration curves from run records, beside the paper's.",
 }
 
 
