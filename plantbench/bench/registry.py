@@ -20,7 +20,14 @@ def available() -> dict[str, str]:
 
 
 def get_method(name: str) -> type[Method]:
-    """The Method class registered as ``name``."""
+    """The Method class registered as ``name``. ``BASE+WRAPPER`` (e.g. ``gs+imc``) is the
+    registered wrapper's ``wrap(BASE class)``: the motion compensation around any method."""
+    if "+" in name:
+        base, wrapper = name.rsplit("+", 1)
+        wcls = get_method(wrapper)
+        if not callable(getattr(wcls, "wrap", None)):
+            raise UserError(f"method {wrapper!r} cannot wrap another method", fix="use e.g. gs+imc")
+        return wcls.wrap(get_method(base))
     for ep in entry_points(group=GROUP):
         if ep.name == name:
             cls = ep.load()

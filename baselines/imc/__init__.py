@@ -1,0 +1,1 @@
+"""The paper's iterative optical-flow motion compensation ("+Ours") around any Method."""
