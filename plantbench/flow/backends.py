@@ -100,13 +100,8 @@ class RAFTFlow(FlowEstimator):
 
     def __init__(self, *, weights_path: str | Path | None = None, weights_dir: str | Path | None = None,
                  iters: int = 20, device: str = "auto", random_weights: bool = False):
-        import torch
-        from torchvision.models.optical_flow import raft_large
-
         from plantbench.metrics.weights import entry_of, require, verify
 
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
         if random_weights:
             source = "random (timing only)"
             state = None
@@ -122,6 +117,11 @@ class RAFTFlow(FlowEstimator):
         else:
             state = require("raft-large", weights_dir)
             source = state.name
+        import torch
+        from torchvision.models.optical_flow import raft_large
+
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
         model = raft_large(weights=None, progress=False)
         if state is not None:
             model.load_state_dict(torch.load(state, map_location="cpu", weights_only=True))
@@ -138,6 +138,9 @@ class RAFTFlow(FlowEstimator):
 
         h, w = a.shape[:2]
         left, right, top, bottom = pad_to_multiple(h, w, 8)
+        if h + top + bottom < 128 or w + left + right < 128:
+            raise UserError(f"RAFT needs images of at least 128x128 pixels, got {w}x{h}",
+                            fix="use a smaller flow downsample factor or a DIS backend")
         pair = torch.stack([to_tensor(a), to_tensor(b)]).to(self._device) * 2.0 - 1.0
         pair = F.pad(pair, (left, right, top, bottom), mode="replicate")
         with torch.inference_mode():

@@ -12,6 +12,7 @@ biased upwards; compare FIDs only at equal N (the paper's FID is over all input 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -105,7 +106,9 @@ def kid_from_features(real, fake, *, subset_size: int | None = None, subsets: in
     size = min(1000, n) if subset_size is None else int(subset_size)
     if size < 2 or size > n:
         raise ValueError(f"KID subset size {size} must be in [2, {n}] (the smaller set's size)")
-    metric = KernelInceptionDistance(feature=_passthrough(real.shape[1]), subsets=subsets, subset_size=size)
+    with warnings.catch_warnings():  # "will save all extracted features": they are precomputed anyway
+        warnings.filterwarnings("ignore", message=".*will save all extracted features.*")
+        metric = KernelInceptionDistance(feature=_passthrough(real.shape[1]), subsets=subsets, subset_size=size)
     metric.update(real, real=True)
     metric.update(fake, real=False)
     with torch.random.fork_rng(devices=[]):
