@@ -1,0 +1,111 @@
+"""GS vs GS+Ours-M on synthetic scenes, cold restart vs warm start (issue: +Ours experiments).
+
+For each scene: one warm-start run and one cold-restart run of the +Ours loop (iteration 0 of
+both is plain GS, the same fit), scored per iteration against the canonical ground truth and
+with the paper's flow-warped metrics. Prints, per scene and on average, the canonical gain of
+the loop and the GS steps and wall time each schedule needs to reach 90% of the cold-restart
+gain (canonical LPIPS where its weights are present, else canonical PSNR).
+
+    .venv/bin/python benchmarks/imc_experiment.py --scenes data/small/* --out leaderboard/records/imc-small \\
+        --iterations 5 --preset small [--steps 1500] [--warm-fraction 0.25]
+
+Records go to OUT/records (readable by `plantbench report OUT/records`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+from plantbench.bench.records import read_records
+from plantbench.bench.runner import EvalOptions, run_eval
+
+
+def curve(records: list[dict], key: str) -> list[tuple[int, float, int, float]]:
+    """(iteration, value, fit steps, fit seconds) sorted by iteration."""
+    out = []
+    for r in records:
+        v = r["splits"]["input"]["mean"].get(key)
+        out.append((r["iteration"], v, r["fit"]["steps"] or 0, r["fit"]["seconds"] or 0.0))
+    return sorted(out)
+
+
+def cost_to_target(c: list[tuple[int, float, int, float]], target: float, higher_better: bool):
+    """(iteration, cumulative steps, cumulative seconds) of the first iteration reaching target."""
+    steps = secs = 0
+    for it, v, s, t in c:
+        steps += s
+        secs += t
+        if v is not None and (v >= target if higher_better else v <= target):
+            return it, steps, secs
+    return None
+
+
+def fmt(t, useful: bool) -> str:
+    if not useful:
+        return "n/a (no gain)"
+    return "not reached" if t is None else f"{t[0]} / {t[1]} / {t[2]:.0f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", nargs="+", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--preset", default="small")
+    ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--warm-fraction", type=float, default=0.25)
+    ap.add_argument("--flow", default="dis-medium")
+    ap.add_argument("--metrics", nargs="+", default=["psnr", "ssim", "lpips"])
+    args = ap.parse_args()
+    out = Path(args.out)
+    opts = EvalOptions(metrics=tuple(args.metrics), flow=args.flow, steps=args.steps)
+    base = {"preset": args.preset, "iterations": args.iterations, "imc_flow": args.flow}
+    warm = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": True,
+                                                        "warm_fraction": args.warm_fraction},
+                    label="GS+Ours", options=opts)
+    cold = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": False},
+                    label="GS+Ours (cold)", options=opts)
+    for s in (warm, cold):
+        for job, err in s.failed:
+            print(f"FAILED {job.label} {job.scene_dir}: {err.splitlines()[0]}", file=sys.stderr)
+
+    records = read_records([out / "records"])
+    has_lpips = any(r["splits"]["input"]["mean"].get("lpips_canonical") is not None for r in records)
+    key, higher = ("lpips_canonical", False) if has_lpips else ("psnr_canonical", True)
+    by_scene: dict[str, dict[str, list[dict]]] = {}
+    for r in records:
+        by_scene.setdefault(r["scene"]["id"], {}).setdefault(r["label"], []).append(r)
+
+    print(f"\nmetric: {key} ({'higher' if higher else 'lower'} is better); "
+          f"M = {args.iterations}, warm refits at {args.warm_fraction:.2f} x the first fit's steps\n")
+    print("| scene | GS | cold M | warm M | cold: it / steps / s to 90% | warm: it / steps / s to 90% |"
+          " warped PSNR GS -> warm M |")
+    print("|---|---|---|---|---|---|---|")
+    ratios_steps, ratios_time = [], []
+    for sid, labels in sorted(by_scene.items()):
+        c, w = curve(labels.get("GS+Ours (cold)", []), key), curve(labels.get("GS+Ours", []), key)
+        if not c or not w or c[0][1] is None:
+            continue
+        v0, vc, vw = c[0][1], c[-1][1], w[-1][1]
+        gain = vc - v0
+        target = v0 + 0.9 * gain
+        useful = (gain > 0) if higher else (gain < 0)
+        tc = cost_to_target(c, target, higher) if useful else None
+        tw = cost_to_target(w, target, higher) if useful else None
+        wp = curve(labels["GS+Ours"], "psnr_warped")
+
+        if tc and tw:
+            ratios_steps.append(tw[1] / tc[1])
+            ratios_time.append(tw[2] / tc[2])
+        print(f"| {sid} | {v0:.4f} | {vc:.4f} | {vw:.4f} | {fmt(tc, useful)} | {fmt(tw, useful)} "
+              f"| {wp[0][1]:.2f} -> {wp[-1][1]:.2f} |")
+    if ratios_steps:
+        print(f"\nwarm / cold to reach 90% of the cold gain: steps x{statistics.mean(ratios_steps):.2f}, "
+              f"wall time x{statistics.mean(ratios_time):.2f} (mean over {len(ratios_steps)} scenes)")
+
+
+if __name__ == "__main__":
+    main()
