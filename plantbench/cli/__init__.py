@@ -21,6 +21,8 @@ COMMANDS: dict[str, str] = {
     "demo": "plantbench.cli.demo:demo",
     "weights": "plantbench.cli.metrics:weights",
     "eval": "plantbench.cli.eval:eval_cmd",
+    "fit": "plantbench.cli.bench:fit",
+    "render": "plantbench.cli.bench:render",
     "report": "plantbench.cli.eval:report_cmd",
 }
 
@@ -30,6 +32,8 @@ HELP = {
     "demo": "Run the benchmark end to end on the built-in tiny synthetic scene.",
     "weights": "List, check and download the weight files of LPIPS, FID/KID and RAFT.",
     "eval": "Fit a method on scenes x seeds, render, score; one run record per run (resumes).",
+    "fit": "Fit one method (gs, external, ...) on one scene into a model folder (resumes).",
+    "render": "Render the views of a scene from a model folder to PNG (and depth/alpha .npy).",
     "report": "Tables (md, LaTeX, CSV) and per-iteration curves from run records, beside the paper's.",
 }
 
