@@ -273,3 +273,61 @@ def test_cli_eval_and_report(scenes, tmp_path, monkeypatch, capsys):
         main(["eval", "shifted-gt", "--scenes", str(scenes[0]), "--out", str(out), "--metrics", "psnr", "bleu"])
     assert exc.value.code == 2
     assert "unknown metric(s) bleu" in capsys.readouterr().err
+
+
+class CanonicalShifted(ShiftedGT):
+    """Stand-in for a motion-compensating method: renders the canonical ground truth, shifted."""
+
+    name = "canonical-shifted"
+    label = "Canon"
+
+    def render(self, model_dir, cameras):
+        from plantbench.synth.groundtruth import load_ground_truth
+
+        gt = load_ground_truth(Path((model_dir / "scene.txt").read_text()))
+        for cam in cameras:
+            source = gt.novel_images if cam.name in gt.novel_names else gt.canonical_images
+            yield Rendering(cam.name, np.roll(source[cam.name], 1, axis=1))
+
+
+@pytest.fixture(scope="module")
+def synthetic_scene(tmp_path_factory):
+    from plantbench.synth.config import SceneConfig
+    from plantbench.synth.scene import write_scene
+
+    cfg = SceneConfig.from_dict({"name": "tiny", "seed": 1, "wind": {"amplitude": 0.5},
+                                 "flight": {"views_per_circle": 3, "tilts_deg": [45.0, 55.0], "novel_views": 2},
+                                 "render": {"width": 64, "height": 48, "spp": 4, "texture_px": 128, "points": 300,
+                                            "mesh_detail": 0.3}})
+    out = tmp_path_factory.mktemp("synth") / "tiny"
+    write_scene(cfg, out)
+    return out
+
+
+def test_synthetic_scene_scores_canonical_and_novel_views(synthetic_scene, tmp_path):
+    from plantbench.synth.groundtruth import load_ground_truth
+
+    out = tmp_path / "out"
+    summary = run_eval(CanonicalShifted, [synthetic_scene], out, options=FAST)
+    assert summary.ok, summary.failed
+    rec = records.read_record(summary.written[0])
+    gt = load_ground_truth(synthetic_scene)
+    inp, novel = rec["splits"]["input"], rec["splits"]["novel"]
+    assert [v["name"] for v in inp["views"]] == sorted(gt.view_names)
+    assert [v["name"] for v in novel["views"]] == sorted(gt.novel_names) and novel["n_views"] == 2
+    assert "canonical" not in rec["skipped"]
+    for v in inp["views"]:
+        can = gt.canonical_images[v["name"]]
+        assert v["psnr_canonical"] == pytest.approx(psnr(np.roll(can, 1, axis=1), can), abs=1e-3)
+    for v in novel["views"]:  # held-out views are canonical renders: both references agree
+        assert v["psnr_direct"] == pytest.approx(v["psnr_canonical"])
+        ref = gt.novel_images[v["name"]]
+        assert v["psnr_direct"] == pytest.approx(psnr(np.roll(ref, 1, axis=1), ref), abs=1e-3)
+
+    from plantbench.report import make_report
+
+    table, _ = make_report([out], mode="canonical", split="novel", with_reported=False)
+    assert table.rows[0].values["psnr"] == pytest.approx(novel["mean"]["psnr_canonical"])
+    only_input = run_eval(CanonicalShifted, [synthetic_scene], tmp_path / "o2",
+                          options=EvalOptions(metrics=("psnr",), flow="dis-fast", splits=("input",)))
+    assert list(records.read_record(only_input.written[0])["splits"]) == ["input"]

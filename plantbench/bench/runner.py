@@ -86,39 +86,32 @@ class EvalSet:
 
 
 def eval_sets(scene: Scene, splits: Sequence[str] = SPLITS) -> list[EvalSet]:
-    """The splits of ``scene`` that can be scored: 'input' always, 'novel' where ground truth
-    for novel views exists (synthetic scenes with ``gt/``)."""
+    """The splits of ``scene`` that can be scored: 'input' always (canonical ground truth
+    attached for synthetic scenes), 'novel' where the scene holds held-out views
+    (``plantbench.synth``: ``gt/novel`` is a scene folder of canonical renders; those images
+    are the ground truth and the canonical reference at once)."""
     unknown = set(splits) - set(SPLITS)
     if unknown:
         raise UserError(f"unknown split(s) {sorted(unknown)}", fix=f"use {' and/or '.join(SPLITS)}")
-    gt = _ground_truth(scene)
+    from plantbench.synth.groundtruth import is_synthetic, load_ground_truth
+
+    gt = load_ground_truth(scene.root) if is_synthetic(scene.root) else None
     out = []
     if "input" in splits:
         cams = cameras_of(scene)
         canonical = None
         if gt is not None:
-            canonical = gt.canonical_for_inputs([c.name for c in cams])
+            folder = gt.canonical_images.folder
+            known = set(gt.view_names)
+            if all(c.name in known for c in cams):
+                canonical = [folder / c.name for c in cams]
         out.append(EvalSet("input", cams, [scene.image_path(scene.view(c.name)) for c in cams], canonical))
-    if "novel" in splits and gt is not None:
-        novel = gt.novel_views()
-        if novel is not None and novel.cameras:
-            out.append(novel)
+    if "novel" in splits and gt is not None and gt.novel is not None:
+        novel = gt.novel
+        cams = [CameraSpec(c.name, c.camera, c.pose, None) for c in cameras_of(novel)]
+        paths = [novel.image_path(novel.view(c.name)) for c in cams]
+        out.append(EvalSet("novel", cams, paths, paths))
     return out
-
-
-class _GroundTruth(Protocol):
-    def canonical_for_inputs(self, names: Sequence[str]) -> list[Path] | None: ...
-
-    def novel_views(self) -> EvalSet | None: ...
-
-
-def _ground_truth(scene: Scene) -> _GroundTruth | None:
-    """The synthetic ground truth of a scene, or None (real scenes; ``gt/`` absent)."""
-    if not (Path(scene.root) / "gt").is_dir():
-        return None
-    from plantbench.bench.groundtruth import SceneGroundTruth
-
-    return SceneGroundTruth.load(scene)
 
 
 # -- rendering and scoring -------------------------------------------------------------------
