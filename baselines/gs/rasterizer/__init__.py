@@ -95,19 +95,21 @@ def rasterize(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, s
             means, quats, scales, opacities, sh, viewmat, K, width, height, sh_degree, background, near)
         return RasterOutput(color=color, depth=depth, alpha=alpha, means2d=means2d, radii=radii)
 
-    proj = project(means, quats, scales, viewmat, K, width, height, near)
-    if proj.means2d.requires_grad:
-        proj.means2d.retain_grad()
-    dirs = means - camera_center(viewmat)
-    dirs = dirs / dirs.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    colors = eval_sh(sh, dirs, sh_degree)
     background = background.to(means.dtype)
     if backend == "torch":
         from baselines.gs.rasterizer.reference import composite_torch
 
-        color, depth, alpha = composite_torch(proj, colors, opacities, background, width, height)
+        proj = project(means, quats, scales, viewmat, K, width, height, near)
+        dirs = means - camera_center(viewmat)
+        dirs = dirs / dirs.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        colors = eval_sh(sh, dirs, sh_degree)
+        composite = composite_torch
     else:
-        from baselines.gs.rasterizer.numba_backend import composite_numba
+        from baselines.gs.rasterizer.numba_backend import composite_numba, project_numba
 
-        color, depth, alpha = composite_numba(proj, colors, opacities, background, width, height)
+        proj, colors = project_numba(means, quats, scales, sh, viewmat, K, width, height, sh_degree, near)
+        composite = composite_numba
+    if proj.means2d.requires_grad:
+        proj.means2d.retain_grad()
+    color, depth, alpha = composite(proj, colors, opacities, background, width, height)
     return RasterOutput(color=color, depth=depth, alpha=alpha, means2d=proj.means2d, radii=proj.radii)

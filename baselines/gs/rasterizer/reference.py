@@ -55,4 +55,8 @@ def composite_torch(proj: Projected, colors: Tensor, opacities: Tensor, backgrou
             tiles.append(out)
     img = torch.stack(tiles).reshape(nty, ntx, TILE, TILE, 5).permute(0, 2, 1, 3, 4)
     img = img.reshape(nty * TILE, ntx * TILE, 5)[:height, :width]
+    if not img.requires_grad:  # nothing visible: keep the graph connected so backward() yields zero gradients
+        inputs = (proj.means2d, proj.conics, colors, opacities, proj.depths)
+        if any(t.requires_grad for t in inputs):
+            img = img + 0.0 * sum(t.sum() for t in inputs)
     return img[..., :3], img[..., 3], img[..., 4]

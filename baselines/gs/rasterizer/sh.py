@@ -29,22 +29,18 @@ def eval_sh(sh: Tensor, dirs: Tensor, degree: int) -> Tensor:
     if sh.shape[1] < num_sh_bases(degree):
         raise ValueError(f"sh has {sh.shape[1]} coefficients per channel, degree {degree} needs "
                          f"{num_sh_bases(degree)}")
-    res = C0 * sh[:, 0]
+    basis = [torch.full_like(dirs[:, 0], C0)]
     if degree > 0:
-        x, y, z = dirs[:, 0:1], dirs[:, 1:2], dirs[:, 2:3]
-        res = res - C1 * y * sh[:, 1] + C1 * z * sh[:, 2] - C1 * x * sh[:, 3]
+        x, y, z = dirs.unbind(1)
+        basis += [-C1 * y, C1 * z, -C1 * x]
         if degree > 1:
             xx, yy, zz = x * x, y * y, z * z
             xy, yz, xz = x * y, y * z, x * z
-            res = (res + C2[0] * xy * sh[:, 4] + C2[1] * yz * sh[:, 5]
-                   + C2[2] * (2.0 * zz - xx - yy) * sh[:, 6]
-                   + C2[3] * xz * sh[:, 7] + C2[4] * (xx - yy) * sh[:, 8])
+            basis += [C2[0] * xy, C2[1] * yz, C2[2] * (2.0 * zz - xx - yy), C2[3] * xz, C2[4] * (xx - yy)]
             if degree > 2:
-                res = (res + C3[0] * y * (3.0 * xx - yy) * sh[:, 9]
-                       + C3[1] * xy * z * sh[:, 10]
-                       + C3[2] * y * (4.0 * zz - xx - yy) * sh[:, 11]
-                       + C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy) * sh[:, 12]
-                       + C3[4] * x * (4.0 * zz - xx - yy) * sh[:, 13]
-                       + C3[5] * z * (xx - yy) * sh[:, 14]
-                       + C3[6] * x * (xx - 3.0 * yy) * sh[:, 15])
+                basis += [C3[0] * y * (3.0 * xx - yy), C3[1] * xy * z, C3[2] * y * (4.0 * zz - xx - yy),
+                          C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy), C3[4] * x * (4.0 * zz - xx - yy),
+                          C3[5] * z * (xx - yy), C3[6] * x * (xx - 3.0 * yy)]
+    basis = torch.stack(basis, dim=1)  # (N, B)
+    res = (basis[:, :, None] * sh[:, :basis.shape[1]]).sum(1)
     return torch.clamp_min(res + 0.5, 0.0)
