@@ -59,9 +59,10 @@ def make_pair(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return gt, pred, truth
 
 
-def best_of(fn, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls after one warm-up (the machine may be shared)."""
-    fn()
+def best_of(fn, repeats: int, warmup=None) -> float:
+    """Smallest wall time of ``repeats`` calls after one warm-up call (``warmup``, default
+    ``fn``), since the machine may be shared."""
+    (warmup or fn)()
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -96,10 +97,12 @@ def main() -> None:
     inner = (slice(24, -24), slice(24, -24))
 
     # 1. flow backends
-    print("| backend | s per pair | EPE mean px (inner) | weights |")
-    print("|---|---|---|---|")
-    for name in BACKENDS:
+    print("| backend | flow downsample | s per pair | EPE mean px (inner, 3 pairs) | weights |")
+    print("|---|---|---|---|---|")
+    for name, r in [(b, 1) for b in BACKENDS] + [("dis-medium", 2)]:
         note = "none needed"
+        gt, pred, truth = pairs[0]
+        warmup = None
         if name == "raft-large":
             if args.no_raft:
                 continue
@@ -110,15 +113,19 @@ def main() -> None:
                 est = make_estimator(name, random_weights=True)
                 note = "absent: RANDOM weights (timing only)"
             repeats = args.raft_repeats
+            small = (np.ascontiguousarray(gt[:192, :256]), np.ascontiguousarray(pred[:192, :256]))
+            warmup = lambda est=est, small=small: est(*small)  # noqa: E731
         else:
             est = make_estimator(name)
             repeats = 5
-        gt, pred, truth = pairs[0]
-        sec = best_of(lambda est=est, gt=gt, pred=pred: estimate_flow(est, gt, pred), repeats)
-        epe = float(np.mean([np.linalg.norm(estimate_flow(est, g, p) - t, axis=-1)[inner].mean()
-                             for g, p, t in pairs[:3]])) if "RANDOM" not in note else float("nan")
-        epe_s = "n/a (random weights)" if "RANDOM" in note else f"{epe:.3f}"
-        print(f"| {name} | {sec:.3f} | {epe_s} | {note} |")
+        sec = best_of(lambda est=est, gt=gt, pred=pred, r=r: estimate_flow(est, gt, pred, r), repeats, warmup)
+        if "RANDOM" in note:
+            epe_s = "n/a (random weights)"
+        else:
+            epe = np.mean([np.linalg.norm(estimate_flow(est, g, p, r) - t, axis=-1)[inner].mean()
+                           for g, p, t in pairs[:3]])
+            epe_s = f"{epe:.3f}"
+        print(f"| {name} | {r} | {sec:.3f} | {epe_s} | {note} |")
 
     # 2. warped PSNR + SSIM, end to end
     def torchmetrics_scores(a, b):
@@ -128,22 +135,23 @@ def main() -> None:
         return float(peak_signal_noise_ratio(ta, tb, data_range=1.0)), float(
             structural_similarity_index_measure(ta, tb, data_range=1.0))
 
-    def run(est, scorer):
+    def run(est, scorer, r=1):
         for gt, pred, _ in pairs:
-            warped = warp(pred, estimate_flow(est, gt, pred))
+            warped = warp(pred, estimate_flow(est, gt, pred, r))
             scorer(warped, gt)
 
     ours = lambda a, b: (psnr(a, b), ssim(a, b))  # noqa: E731
     print(f"\n| pipeline (flow + warp + PSNR + SSIM), {args.images} images | images/s | s/image | vs baseline |")
     print("|---|---|---|---|")
     rows = []
-    for name in ("dis-ultrafast", "dis-fast", "dis-medium"):
+    for name, r in (("dis-ultrafast", 1), ("dis-fast", 1), ("dis-medium", 1), ("dis-medium", 2)):
         est = make_estimator(name)
-        base = best_of(lambda est=est: run(est, torchmetrics_scores), 1) / len(pairs)
-        fast = best_of(lambda est=est: run(est, ours), args.rounds) / len(pairs)
+        base = best_of(lambda est=est, r=r: run(est, torchmetrics_scores, r), 1) / len(pairs)
+        fast = best_of(lambda est=est, r=r: run(est, ours, r), args.rounds) / len(pairs)
         rows.append((name, base, fast))
-        print(f"| {name}, torchmetrics PSNR/SSIM (baseline) | {1 / base:.1f} | {base:.3f} | 1.00x |")
-        print(f"| {name}, plantbench PSNR/SSIM | {1 / fast:.1f} | {fast:.3f} | {base / fast:.2f}x |")
+        label = name if r == 1 else f"{name}, flow at 1/{r}"
+        print(f"| {label}, torchmetrics PSNR/SSIM (baseline) | {1 / base:.1f} | {base:.3f} | 1.00x |")
+        print(f"| {label}, plantbench PSNR/SSIM | {1 / fast:.1f} | {fast:.3f} | {base / fast:.2f}x |")
     # parts of the dis-medium pipeline
     gt, pred, _ = pairs[0]
     est = make_estimator("dis-medium")

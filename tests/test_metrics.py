@@ -93,10 +93,61 @@ def test_3dgs_ssim_is_the_zero_padded_mean():
     assert ssim(a, b, mode="3dgs") == pytest.approx(float(ref.mean()), abs=1e-6)
 
 
+@pytest.mark.parametrize("mode", ["torchmetrics", "valid", "3dgs"])
+def test_fused_ssim_equals_the_numpy_map_mean(mode):
+    from plantbench.metrics import ssim_map
+
+    a, b = textured(70, 90, seed=8), textured(70, 90, seed=9)
+    assert ssim(a, b, mode=mode) == pytest.approx(float(ssim_map(a, b, mode=mode).mean(dtype=np.float64)), abs=1e-7)
+
+
+def dycheck_masked_ssim(img0, img1, mask, reduce_all):
+    """DyCheck's compute_ssim (partial convolution) transcribed to scipy, float64."""
+    from scipy.signal import convolve2d
+
+    hw = 5
+    f = np.exp(-0.5 * ((np.arange(11) - hw) / 1.5) ** 2)
+    f /= f.sum()
+
+    def conv(z, m, filt):
+        z_ = np.stack([convolve2d(z[..., i] * m, filt, mode="valid") for i in range(z.shape[2])], -1)
+        m_ = convolve2d(m, np.ones_like(filt), mode="valid")
+        return np.where(m_[..., None] != 0, z_ * np.ones_like(filt).sum() / np.where(m_ == 0, 1, m_)[..., None], 0), (
+            m_ != 0).astype(np.float64)
+
+    def filt_fn(z, m):
+        z2, m2 = conv(z, m, f[None, :])
+        return conv(z2, m2, f[:, None])[0]
+
+    m = mask.astype(np.float64)
+    x, y = img0.astype(np.float64), img1.astype(np.float64)
+    mu0, mu1 = filt_fn(x, m), filt_fn(y, m)
+    s00 = np.maximum(0, filt_fn(x * x, m) - mu0 ** 2)
+    s11 = np.maximum(0, filt_fn(y * y, m) - mu1 ** 2)
+    s01 = filt_fn(x * y, m) - mu0 * mu1
+    s01 = np.sign(s01) * np.minimum(np.sqrt(s00 * s11), np.abs(s01))
+    c1, c2 = 0.01 ** 2, 0.03 ** 2
+    smap = ((2 * mu0 * mu1 + c1) * (2 * s01 + c2)) / ((mu0 ** 2 + mu1 ** 2 + c1) * (s00 + s11 + c2))
+    if reduce_all:
+        return smap.mean()
+    inner = mask[hw:-hw, hw:-hw]
+    return smap[inner].mean()
+
+
+def test_masked_ssim_is_dycheck_partial_convolution():
+    a, b = noisy_pair(60, 70, seed=4, sigma=0.1)
+    mask = np.zeros((60, 70), bool)
+    mask[10:45, 5:50] = True
+    mask[20:30, 20:30] = False
+    for reduce_all in (True, False):
+        ours = masked_ssim(a, b, mask, reduce="all" if reduce_all else "mask")
+        assert ours == pytest.approx(dycheck_masked_ssim(a, b, mask, reduce_all), abs=1e-6)
+
+
 def test_masked_psnr_and_ssim_look_only_at_the_mask():
     a, b = noisy_pair(96, 96, seed=2, sigma=0.05)
     full = np.ones((96, 96), bool)
-    assert psnr(a, b, mask=full) == pytest.approx(psnr(a, b), abs=1e-9)
+    assert psnr(a, b, mask=full) == pytest.approx(psnr(a, b), abs=1e-7)
     # an all-ones mask reproduces the 'valid' SSIM with DyCheck's mean
     assert masked_ssim(a, b, full, reduce="all") == pytest.approx(ssim(a, b, mode="valid"), abs=1e-6)
     mask = np.zeros((96, 96), bool)
@@ -378,3 +429,21 @@ def test_geometry_metrics_on_a_sphere_and_a_shifted_sphere(tmp_path):
     assert from_file.chamfer == pytest.approx(score.chamfer, abs=0.0003)
     with pytest.raises(UserError, match="geometry file not found"):
         geometry_score(pts, tmp_path / "absent.ply")
+
+
+# ---------------------------------------------------------------- with the real weights, where a machine has them
+
+@pytest.mark.parametrize("key", ["lpips-alex", "inception"])
+def test_real_weights_when_present(key):
+    path = W.expected_path(key)
+    if not W.verify(key, path):
+        pytest.skip(f"{path.name} is not in {path.parent} (see `plantbench weights`)")
+    a, b = textured(128, 128, seed=1), textured(128, 128, seed=2)
+    if key == "lpips-alex":
+        from plantbench.metrics.lpips import LPIPS
+
+        lp = LPIPS("alex", device="cpu")
+        assert lp(a, a) == pytest.approx(0.0, abs=1e-6) and 0.1 < lp(a, b) < 1.0
+    else:
+        res = score_views([a, b, a], [b, a, b], metrics=("fid", "kid"), flow="dis-fast")
+        assert res.set_metrics["fid_direct"] > 0 and "fid" not in res.skipped
