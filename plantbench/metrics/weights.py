@@ -165,18 +165,19 @@ def download(key: str, weights_dir: str | Path | None = None, *, url: str | None
     source = url or entry.url
     h = hashlib.sha256()
     try:
-        with urllib.request.urlopen(source, timeout=timeout_s) as resp, open(tmp, "wb") as out:
-            while block := resp.read(1 << 20):
-                h.update(block)
-                out.write(block)
-    except (urllib.error.URLError, OSError, TimeoutError) as err:
-        tmp.unlink(missing_ok=True)
-        raise UserError(f"cannot download {source} ({err})", path=dest,
-                        fix=f"fetch it on a machine with a network and copy it to {dest}") from err
-    digest = h.hexdigest()
-    if not digest.startswith(entry.sha256_prefix):
-        tmp.unlink(missing_ok=True)
-        raise UserError(f"downloaded file has SHA-256 {digest[:16]}..., expected prefix {entry.sha256_prefix}",
-                        path=dest, fix=f"retry, or fetch {entry.url} by hand")
-    os.replace(tmp, dest)
+        try:
+            with urllib.request.urlopen(source, timeout=timeout_s) as resp, open(tmp, "wb") as out:
+                while block := resp.read(1 << 20):
+                    h.update(block)
+                    out.write(block)
+        except (urllib.error.URLError, OSError, TimeoutError) as err:
+            raise UserError(f"cannot download {source} ({err})", path=dest,
+                            fix=f"fetch it on a machine with a network and copy it to {dest}") from err
+        digest = h.hexdigest()
+        if not digest.startswith(entry.sha256_prefix):
+            raise UserError(f"downloaded file has SHA-256 {digest[:16]}..., expected prefix {entry.sha256_prefix}",
+                            path=dest, fix=f"retry, or fetch {entry.url} by hand")
+        os.replace(tmp, dest)
+    finally:
+        tmp.unlink(missing_ok=True)  # nothing half-written stays behind (a no-op after the rename)
     return dest
