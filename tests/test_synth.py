@@ -290,6 +290,26 @@ def test_moving_leaves_only_where_asked(tmp_path):
     assert load_ground_truth(out).motion.displaced_leaves(target).tolist() == [0]
 
 
+def test_a_simulated_flight_replaces_the_waypoints(tmp_path):
+    from dataclasses import replace
+
+    from plantbench.core.geometry import Pose
+
+    cfg = small_config(amplitude=0.3)
+    ideal = plan_scene(cfg).captures
+    shifted = [replace(c, name=f"sim_{k:03d}.png", capture_time=10.0 * k,
+                       pose=Pose(c.pose.R, c.pose.t + [0.01 * k, 0.0, 0.0])) for k, c in enumerate(ideal[:3])]
+    out = tmp_path / "sim"
+    write_scene(cfg, out, captures=shifted)
+    scene = load_scene(out)
+    assert [v.name for v in scene.views] == [c.name for c in shifted]
+    for v, c in zip(scene.views, shifted, strict=True):
+        assert np.allclose(v.pose.t, c.pose.t) and v.capture_time == pytest.approx(c.capture_time)
+    assert write_scene(cfg, out, captures=shifted)["status"] == "exists"
+    with pytest.raises(UserError, match="different config"):
+        write_scene(cfg, out)  # the ideal flight is another scene
+
+
 def test_same_seed_same_bytes_and_rerun_is_a_noop(tiny, tmp_path):
     out = tmp_path / "suite"
     cmd = [sys.executable, "-m", "plantbench", "synth", "--suite", "tiny", str(out)]
@@ -378,8 +398,11 @@ def test_variants_agree_and_probe_survives_a_broken_llvm(monkeypatch, tiny):
         assert np.abs(a - b).mean() < 0.03  # same scene, independent noise
         variant.set_variant("llvm_ad_rgb")
     monkeypatch.setenv("DRJIT_LIBLLVM_PATH", "/nonexistent/libLLVM.so")
-    ok, why = variant.probe_llvm(timeout_s=60)
-    assert not ok and "failed" in why
+    fallback, why = variant.choose_variant.__wrapped__("auto")  # uncached: probes again
+    assert fallback == "scalar_rgb" and why.startswith("llvm_ad_rgb probe failed")
+    assert variant.choose_variant.__wrapped__("scalar_rgb") == ("scalar_rgb", "requested")
+    with pytest.raises(UserError, match="llvm_ad_rgb probe failed"):
+        variant.choose_variant.__wrapped__("llvm_ad_rgb")
 
 
 def test_cli_bad_input_exits_2(tmp_path):
