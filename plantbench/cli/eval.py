@@ -94,9 +94,14 @@ def _split_csv(values: tuple[str, ...]) -> tuple[str, ...]:
               help="Folder with LPIPS/FID weights (see `plantbench weights`).")
 @click.option("--save-renders", is_flag=True, help="Keep the renders as PNG under OUT/renders.")
 @click.option("--overwrite", is_flag=True, help="Replace records made with another config or other scene files.")
+@click.option("--iterations", "-M", type=int, default=None,
+              help="+Ours (METHOD+imc): outer iterations M (config key 'iterations').")
+@click.option("--warm-start/--cold-start", default=None,
+              help="+Ours: refit from the previous model with a reduced budget, or retrain from scratch "
+                   "each iteration as the paper does (config key 'warm_start'; default warm).")
 @click.pass_context
 def eval_cmd(ctx, method, scenes, out, seeds, preset, sets, steps, label, flow, flow_downsample, metrics, splits,
-             weights_dir, save_renders, overwrite) -> None:
+             weights_dir, save_renders, overwrite, iterations, warm_start) -> None:
     """Fit METHOD on every scene x seed, render, score, and write one run record per run.
 
     Complete records in OUT are skipped, so running the same command again resumes.
@@ -116,6 +121,10 @@ def eval_cmd(ctx, method, scenes, out, seeds, preset, sets, steps, label, flow, 
     config = _settings(sets)
     if preset is not None:
         config["preset"] = preset
+    if iterations is not None:
+        config["iterations"] = iterations
+    if warm_start is not None:
+        config["warm_start"] = warm_start
     options = EvalOptions(metrics=tuple(metrics), flow=flow, flow_downsample=flow_downsample,
                           weights_dir=Path(weights_dir) if weights_dir else None, splits=tuple(splits),
                           steps=steps, save_renders=save_renders)
