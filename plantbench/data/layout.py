@@ -37,6 +37,8 @@ def discover_scenes(root: str | Path) -> list[Path]:
     if is_scene_dir(root):
         return [root]
     found = sorted(p.parent for p in root.rglob("images") if p.is_dir() and is_scene_dir(p.parent))
+    # a scene folder inside another is that scene's data (a synthetic scene's gt/novel)
+    found = [p for p in found if not any(o in p.parents for o in found)]
     if not found:
         raise UserError("no scenes found", path=root, fix=_LAYOUT_FIX)
     return found
