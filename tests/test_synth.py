@@ -223,6 +223,9 @@ def test_scene_loads_unchanged(tiny):
     assert len(err) > 5000 and err.max() < 1e-6
     assert all(len(v.point3d_ids) > 50 for v in scene.views)
     assert is_synthetic(tiny) and not (tiny.parent / ".tiny.partial").exists()
+    from plantbench.data.layout import discover_scenes
+
+    assert discover_scenes(tiny.parent) == [tiny]  # gt/novel is the scene's data, not a scene
 
 
 def test_sparse_points_project_inside_masks(tiny):
