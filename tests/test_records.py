@@ -27,9 +27,16 @@ def test_roundtrip_is_exact(tmp_path):
 
 
 def test_schema_file_is_a_valid_json_schema():
-    from jsonschema import Draft202012Validator
+    from jsonschema import Draft7Validator
 
-    Draft202012Validator.check_schema(records.schema())
+    Draft7Validator.check_schema(records.schema())
+
+
+def reference_valid(record) -> bool:
+    """The reference implementation (jsonschema) on the same schema."""
+    from jsonschema import Draft7Validator
+
+    return Draft7Validator(records.schema()).is_valid(record)
 
 
 @pytest.mark.parametrize(("mutate", "where"), [
@@ -40,12 +47,18 @@ def test_schema_file_is_a_valid_json_schema():
     (lambda r: r["splits"].update(test={}), "splits"),
     (lambda r: r.update(iteration=-1), "iteration"),
     (lambda r: r.update(extra=1), "(top level)"),
+    (lambda r: r["splits"]["input"].update(views=[]), "splits/input/views"),
+    (lambda r: r["method"].update(config_hash="XYZ"), "method/config_hash"),
+    (lambda r: r["timings"].update(render_s=-1.0), "timings/render_s"),
+    (lambda r: r["environment"]["git"].update(revision=3), "environment/git/revision"),
 ])
 def test_invalid_records_are_rejected_and_not_written(tmp_path, mutate, where):
     rec = sample_record()
+    assert records.validation_errors(rec) == [] and reference_valid(rec)
     mutate(rec)
     errors = records.validation_errors(rec)
-    assert errors and errors[0].startswith(where)
+    assert errors and errors[0].startswith(where), errors
+    assert not reference_valid(rec)  # fastjsonschema and jsonschema agree
     path = tmp_path / "r.json"
     with pytest.raises(UserError, match="not a valid run record") as err:
         records.write_record(rec, path)

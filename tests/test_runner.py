@@ -98,6 +98,9 @@ def test_run_eval_end_to_end(scenes, tmp_path):
     assert sorted(ShiftedGT.calls["fit"]) == [("alpha", 0), ("alpha", 1), ("beta", 0), ("beta", 1)]
     for path in summary.written:
         rec = records.read_record(path)  # validates against the schema
+        from jsonschema import Draft7Validator
+
+        Draft7Validator(records.schema()).validate(rec)  # and so does the reference validator
         assert path == records.record_path(out, "Shifted", rec["scene"]["id"], rec["seed"])
         assert rec["label"] == "Shifted" and rec["iteration"] is None
         assert rec["method"] == {"name": "shifted-gt", "version": "1", "config": {},
@@ -308,8 +311,9 @@ def test_synthetic_scene_scores_canonical_and_novel_views(synthetic_scene, tmp_p
     from plantbench.synth.groundtruth import load_ground_truth
 
     out = tmp_path / "out"
-    summary = run_eval(CanonicalShifted, [synthetic_scene], out, options=FAST)
+    summary = run_eval(CanonicalShifted, [synthetic_scene.parent], out, options=FAST)  # a data root
     assert summary.ok, summary.failed
+    assert len(summary.written) == 1  # gt/novel is a scene folder too, but part of this scene
     rec = records.read_record(summary.written[0])
     gt = load_ground_truth(synthetic_scene)
     inp, novel = rec["splits"]["input"], rec["splits"]["novel"]

@@ -244,8 +244,9 @@ def evaluate_model(method: Method, scene: Scene, model_dir: str | Path, *, seed:
 
 
 def default_label(cls: type[Method]) -> str:
-    """Table row name of a method: its class attribute ``label`` if set, else its ``name``."""
-    return str(getattr(cls, "label", None) or cls.name)
+    """Table row name of a method: its class attribute ``label`` if set, else its ``name`` in
+    capitals (``gs`` -> ``GS``, as in the paper's tables)."""
+    return str(getattr(cls, "label", None) or cls.name.upper())
 
 
 # -- jobs and executors ----------------------------------------------------------------------
@@ -447,7 +448,10 @@ def resolve_scenes(paths: Sequence[str | Path]) -> list[tuple[Path, Path | None]
     found: list[tuple[Path, Path | None]] = []
     for p in map(Path, paths):
         root = None if is_scene_dir(p) else p
-        found.extend((s, root) for s in discover_scenes(p))
+        scenes = discover_scenes(p)
+        # a scene folder inside another (a synthetic scene's gt/novel) is that scene's data
+        inner = {s for s in scenes if any(o != s and o in s.parents for o in scenes)}
+        found.extend((s, root) for s in scenes if s not in inner)
     if not found:
         raise UserError("no scenes given", fix="pass --scenes with scene folders or data roots")
     return found
