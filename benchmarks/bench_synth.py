@@ -6,8 +6,12 @@
    plus its depth/label pass and the plant update; the parts are reported separately.
 2. One scene of the ``small`` suite (100 views: observed + canonical + novel, depth, masks,
    points, models) written end to end with llvm_ad_rgb, with the time per stage.
+3. ArUco detection rate (OpenCV, DICT_4X4_50) in the views of circles 1-2 at 256x192, 8
+   waypoints per circle, wind ``low``, per crop and marker layout; corner error against the
+   projected true corners.
 
-    .venv/bin/python benchmarks/bench_synth.py [--frames 10] [--scene sugar_beet-high]
+    .venv/bin/python benchmarks/bench_synth.py [--frames 10] [--scene sugar_beet-high] [--skip-frames]
+        [--skip-scene] [--skip-markers]
 """
 
 from __future__ import annotations
@@ -75,24 +79,73 @@ def small_scene(name: str) -> dict:
     return rec
 
 
+def marker_rates(variant: str) -> list[tuple[str, str, float, int, float]]:
+    """(crop, layout, views with >= 1 marker, markers per view, median corner error px) per case."""
+    import numpy as np
+
+    from plantbench.core.image import to_uint8
+    from plantbench.synth.config import SceneConfig
+    from plantbench.synth.markers import detect
+    from plantbench.synth.render import MitsubaRenderer
+    from plantbench.synth.scene import plan_scene
+    from plantbench.synth.suites import WIND_LEVELS
+
+    rows = []
+    for layout in ("separate", "ring"):
+        for crop in ("bean", "corn", "soybean_green", "soybean_yellow", "sugar_beet"):
+            cfg = SceneConfig.from_dict({"seed": 1, "plant": {"crop": crop}, "markers": {"layout": layout},
+                                         "wind": {"amplitude": WIND_LEVELS["low"]},
+                                         "render": {"width": 256, "height": 192, "texture_px": 1024},
+                                         "flight": {"views_per_circle": 8, "novel_views": 0}})
+            plan = plan_scene(cfg)
+            r = MitsubaRenderer(plan.assets, plan.camera, variant, spp=16)
+            hit, count, err = [], [], []
+            for i, c in enumerate(plan.captures):
+                if c.circle not in (1, 2):
+                    continue
+                r.set_frame(c.pose, plan.assets.plant.posed_vertices(plan.motion.angles[i]))
+                ids, corners = detect(to_uint8(r.render_rgb(i)))
+                good = [(m, k) for m, k in zip(ids, corners, strict=True) if m < 4]
+                hit.append(bool(good))
+                count.append(len(good))
+                for m, k in good:
+                    truth = plan.camera.project(c.pose.apply(plan.assets.board.markers[m].corners))
+                    err.append(float(np.abs(truth - (k + 0.5)).max()))
+            rows.append((crop, layout, float(np.mean(hit)), len(hit), float(np.mean(count)),
+                         float(np.median(err)) if err else float("nan")))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--scene", default="sugar_beet-high", help="scene of the small suite for part 2")
+    ap.add_argument("--skip-frames", action="store_true")
     ap.add_argument("--skip-scene", action="store_true")
+    ap.add_argument("--skip-markers", action="store_true")
     args = ap.parse_args()
     from plantbench.synth.variant import choose_variant
 
     variant, why = choose_variant("auto")
     print(f"# {platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start; "
           f"auto variant: {variant} ({why})")
-    print(f"\n## Seconds per frame (median of {args.frames}, {args.spp} spp, warm; scalar_rgb is the baseline)\n")
-    print("| size | variant | frame s | image s | depth+mask s | plant update s | first frame s | CPU s/frame "
-          "| speed-up |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    variants = ["scalar_rgb"] + (["llvm_ad_rgb"] if variant == "llvm_ad_rgb" else [])
-    for size in ((128, 96), (256, 192)):
+    if not args.skip_markers:
+        print("\n## ArUco detection, circles 1-2 at 256x192 (wind low)\n")
+        print("| crop | layout | views with a marker | markers per view (of 4) | median corner error px |")
+        print("|---|---|---|---|---|")
+        for crop, layout, rate, n, per, err in marker_rates(variant):
+            print(f"| {crop} | {layout} | {rate:.2f} ({n} views) | {per:.2f} | {err:.2f} |")
+    if args.skip_frames:
+        variants, sizes = [], ()
+    else:
+        print(f"\n## Seconds per frame (median of {args.frames}, {args.spp} spp, warm; scalar_rgb is the baseline)\n")
+        print("| size | variant | frame s | image s | depth+mask s | plant update s | first frame s | CPU s/frame "
+              "| speed-up |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        variants = ["scalar_rgb"] + (["llvm_ad_rgb"] if variant == "llvm_ad_rgb" else [])
+        sizes = ((128, 96), (256, 192))
+    for size in sizes:
         res = {v: per_frame(v, size, args.frames, args.spp) for v in variants}
         for v in variants:
             r = res[v]
