@@ -67,7 +67,7 @@ class _Composite(torch.autograd.Function):
     @staticmethod
     def forward(ctx, means2d, conics, colors, opacities, depths, order, rect, background, width, height):
         dtype = np.float64 if means2d.dtype == torch.float64 else np.float32
-        ntx = (width + TILE - 1) // TILE
+        nux = (width + nk.UNIT - 1) // nk.UNIT
         nty = (height + TILE - 1) // TILE
         m2 = _np(means2d, dtype)
         con = _np(conics, dtype)
@@ -80,33 +80,37 @@ class _Composite(torch.autograd.Function):
         span = nk.span_params(con, op, visible)
         centres = np.arange(max(width, height), dtype=dtype) + dtype(0.5)
         consts = np.array([0.5, ALPHA_MAX, ALPHA_MIN, T_MIN, 1.0, 0.0], dtype=dtype)
-        offsets, ids = nk.bin_tiles(order_np, _np(rect, np.int32), ntx * nty, ntx)
+        rect_np = _np(rect, np.int32)
+        offsets, ids = nk.bin_tiles(order_np, rect_np, nux * nty, nux)
         nwork = numba.get_num_threads()
         work = nk.assign_tiles(np.diff(offsets).astype(np.float64), nwork) if nwork > 1 else (
-            np.array([0, ntx * nty], dtype=np.int64), np.arange(ntx * nty, dtype=np.int64))
+            np.array([0, nux * nty], dtype=np.int64), np.arange(nux * nty, dtype=np.int64))
         out = np.empty((height, width, nk.NCH), dtype=dtype)
         t_final = np.empty((height, width), dtype=dtype)
         n_contrib = np.empty((height, width), dtype=np.int32)
-        nk.forward_kernel(width, height, ntx, offsets, ids, *work, m2, con, op, span, feat, bg, centres, consts,
-                          out, t_final, n_contrib)
-        ctx.saved = (width, height, ntx, offsets, ids, work, m2, con, op, span, feat, bg, centres, consts, t_final,
-                     n_contrib)
+        nrows = nk.entry_rows(offsets, ids, m2, span, nux, height)
+        row_off = np.cumsum(nrows) - nrows
+        rows = (row_off, np.empty((int(nrows.sum()), 2), dtype=np.int32), np.empty((int(nrows.sum()), 2)))
+        nk.forward_kernel(width, height, nux, offsets, ids, *work, rect_np, m2, con, op, span, feat, bg, centres,
+                          consts, *rows, out, t_final, n_contrib)
+        ctx.saved = (width, height, nux, offsets, ids, work, rect_np, m2, con, op, span, feat, bg, centres, consts,
+                     rows, t_final, n_contrib)
         ctx.n = means2d.shape[0]
         res = torch.from_numpy(out).to(means2d.device)
         return res[..., :3], res[..., 3], res[..., 4]
 
     @staticmethod
     def backward(ctx, g_color, g_depth, g_alpha):
-        width, height, ntx, offsets, ids, work, m2, con, op, span, feat, bg, centres, consts, t_final, n_contrib = \
-            ctx.saved
+        (width, height, nux, offsets, ids, work, rect_np, m2, con, op, span, feat, bg, centres, consts, rows, t_final,
+         n_contrib) = ctx.saved
         dtype = m2.dtype
         grad_out = np.empty((height, width, nk.NCH), dtype=dtype)
         grad_out[..., :3] = 0.0 if g_color is None else g_color.detach().cpu().numpy()
         grad_out[..., 3] = 0.0 if g_depth is None else g_depth.detach().cpu().numpy()
         grad_out[..., 4] = 0.0 if g_alpha is None else g_alpha.detach().cpu().numpy()
         grad_entries = np.zeros((ids.shape[0], nk.NGRAD), dtype=dtype)
-        nk.backward_kernel(width, height, ntx, offsets, ids, *work, m2, con, op, span, feat, bg, centres, consts,
-                           t_final, n_contrib, grad_out, grad_entries)
+        nk.backward_kernel(width, height, nux, offsets, ids, *work, rect_np, m2, con, op, span, feat, bg, centres,
+                           consts, *rows, t_final, n_contrib, grad_out, grad_entries)
         g = torch.from_numpy(nk.reduce_entries(ids, grad_entries, ctx.n))
         return g[:, 0:2], g[:, 2:5], g[:, 6:9], g[:, 5], g[:, 9], None, None, None, None, None
 

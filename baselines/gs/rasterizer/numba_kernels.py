@@ -1,18 +1,30 @@
 """Numba kernels of the fast CPU compositor (forward front to back, backward back to front).
 
-Structured like the CUDA kernels of 3DGS: Gaussians are binned into depth-sorted per-tile lists
-and tiles run in parallel. Inside a tile the loop runs over the list (Gaussian-major) and visits
-only the pixels inside each Gaussian's alpha >= 1/255 ellipse: for every pixel row the ellipse's
-span is solved in closed form from per-Gaussian constants (widened by a safety margin), so the
-per-pixel test and ``exp`` run almost only on contributing pairs instead of on every pixel of the
-tile. The per-pixel semantics are exactly those of the reference (the span is a superset; the
-3DGS alpha threshold, the 0.99 clamp and the 1e-4 transmittance stop are applied per pixel in the
-same float operations). A Gaussian's gradient is summed over its pixels in registers and written
-once per list entry; entries are reduced per Gaussian afterwards, so no atomics are needed.
+Structured like the CUDA kernels of 3DGS: Gaussians are binned into depth-sorted lists and the
+lists run in parallel (balanced over workers by list length). The per-pixel rules are exactly the
+reference's, with its 16x16 tiles: a Gaussian reaches only the pixels of the tiles its 3-sigma box
+overlaps. What differs is how little work finds the contributing pairs:
+
+- Work units are 64x16 pixels (four tiles side by side), so a Gaussian spanning tiles horizontally
+  is set up once per unit row instead of once per tile row.
+- Inside a unit the loop runs over the list (Gaussian-major) and visits only the pixels inside
+  each Gaussian's alpha >= 1/255 ellipse: each pixel row's span is solved in closed form from
+  per-Gaussian constants (widened by a safety margin, so it is a superset) and clipped to the
+  Gaussian's tiles. Pixel tests are then almost only contributing pairs, instead of every pixel
+  of the tile testing the whole list.
+- Along a row the Gaussian is evaluated by the exact recurrence G(x+1) = G(x) R(x),
+  R(x+1) = R(x) exp(-a), in float64: two ``exp`` per row instead of one per pixel. G is clamped to 1
+  against rounding (the reference's "power > 0" skip cannot trigger for the dilated, positive
+  definite conic) and rounded to the input dtype before alpha = min(0.99, o G) is formed.
+- The forward pass stores each row's span and (G, R) at its start; the backward pass replays them,
+  so it repeats no span solving and no ``exp``, and forward and backward agree on every decision.
+- The 1/255 alpha threshold, the 0.99 clamp and the 1e-4 transmittance stop are applied per pixel.
+  A Gaussian's gradient is summed over its pixels in registers and written once per list entry;
+  entries are reduced per Gaussian afterwards, so no atomics are needed.
 
 Per-Gaussian feature rows ``feat`` (N, 4) hold colour (3) and camera depth; the kernels add a
 fifth constant-1 channel that yields the accumulated alpha. ``consts`` carries the constants in
-the input dtype, so float32 inputs run in float32 arithmetic throughout the pixel loops.
+the input dtype, so float32 inputs run in float32 arithmetic in the compositing.
 """
 
 from __future__ import annotations
@@ -23,6 +35,8 @@ import numpy as np
 from numba import njit, prange
 
 TILE = 16
+UNIT = 64   # work units are UNIT x TILE pixels (four tiles side by side): fewer row set-ups per Gaussian
+UPIX = UNIT * TILE
 NCH = 5  # r, g, b, depth, alpha
 NGRAD = 10  # per entry: d mean (2), d conic (3), d opacity, d colour (3), d depth
 # consts layout
@@ -32,22 +46,25 @@ PIX_MARGIN = 1e-3   # pixels added on each side of a solved span
 
 
 @njit(cache=True)
-def bin_tiles(order, rect, ntiles, ntx):
-    """Depth-sorted per-tile lists (CSR): offsets (ntiles + 1,), ids (E,) of Gaussians in depth order."""
-    counts = np.zeros(ntiles + 1, dtype=np.int64)
+def bin_tiles(order, rect, nunits, nux):
+    """Depth-sorted per-unit lists (CSR): offsets (nunits + 1,), ids (E,) of Gaussians in depth order.
+
+    A Gaussian is listed in every work unit (UNIT x TILE pixels) that holds one of its tiles."""
+    per = UNIT // TILE
+    counts = np.zeros(nunits + 1, dtype=np.int64)
     for k in range(order.shape[0]):
         g = order[k]
         for ty in range(rect[g, 1], rect[g, 3]):
-            for tx in range(rect[g, 0], rect[g, 2]):
-                counts[ty * ntx + tx + 1] += 1
+            for ux in range(rect[g, 0] // per, (rect[g, 2] - 1) // per + 1):
+                counts[ty * nux + ux + 1] += 1
     offsets = np.cumsum(counts)
     fill = offsets[:-1].copy()
     ids = np.empty(offsets[-1], dtype=np.int64)
     for k in range(order.shape[0]):
         g = order[k]
         for ty in range(rect[g, 1], rect[g, 3]):
-            for tx in range(rect[g, 0], rect[g, 2]):
-                t = ty * ntx + tx
+            for ux in range(rect[g, 0] // per, (rect[g, 2] - 1) // per + 1):
+                t = ty * nux + ux
                 ids[fill[t]] = g
                 fill[t] += 1
     return offsets, ids
@@ -104,6 +121,12 @@ def span_params(conics, opac, visible):
 
 
 @njit(cache=True, inline="always")
+def _cast(x, like):
+    """x converted to the type of ``like``."""
+    return type(like)(x)
+
+
+@njit(cache=True, inline="always")
 def _ceil(x):
     i = int(x)
     return i + 1 if i < x else i
@@ -115,25 +138,43 @@ def _floor(x):
     return i - 1 if i > x else i
 
 
+@njit(cache=True, inline="always")
+def _row_range(my, ry, y0, y1):
+    """Pixel rows [r0, r1) of the tile rows [y0, y1) that the ellipse (row half-extent ry) can reach."""
+    return max(y0, _ceil(my - ry - 0.5)), min(y1, _floor(my + ry - 0.5) + 1)
+
+
+@njit(parallel=True, cache=True)
+def entry_rows(offsets, ids, means2d, span, nux, height):
+    """Number of pixel rows each list entry visits (E,): the size of its row records."""
+    out = np.zeros(ids.shape[0], dtype=np.int64)
+    for t in prange(offsets.shape[0] - 1):
+        y0 = (t // nux) * TILE
+        y1 = min(y0 + TILE, height)
+        for k in range(offsets[t], offsets[t + 1]):
+            g = ids[k]
+            if span[g, 0] > 0.0:
+                r0, r1 = _row_range(means2d[g, 1], span[g, 1], y0, y1)
+                out[k] = max(r1 - r0, 0)
+    return out
+
+
 @njit(cache=True)
-def _forward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, span, feat, bg, centres, consts,
-                  out, t_final, n_contrib):
-    half = consts[C_HALF]
+def _forward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, opac, span, feat, bg, centres, consts,
+                  row_off, rows_q, rows_g, out, t_final, n_contrib):
     amax = consts[C_AMAX]
     amin = consts[C_AMIN]
     tmin = consts[C_TMIN]
     one = consts[C_ONE]
     zero = consts[C_ZERO]
-    tx = t % ntx
-    ty = t // ntx
-    x0 = tx * TILE
-    y0 = ty * TILE
-    x1 = min(x0 + TILE, width)
+    x0 = (t % nux) * UNIT
+    y0 = (t // nux) * TILE
+    x1 = min(x0 + UNIT, width)
     y1 = min(y0 + TILE, height)
-    trans = np.empty(TILE * TILE, dtype=feat.dtype)   # transmittance; negated once the pixel is done
-    acc = np.empty((TILE * TILE, NCH), dtype=feat.dtype)
-    last = np.zeros(TILE * TILE, dtype=np.int32)
-    for p in range(TILE * TILE):
+    trans = np.empty(UPIX, dtype=feat.dtype)   # transmittance; negated once the pixel is done
+    acc = np.empty((UPIX, NCH), dtype=feat.dtype)
+    last = np.zeros(UPIX, dtype=np.int32)
+    for p in range(UPIX):
         trans[p] = one
         for ch in range(NCH):
             acc[p, ch] = zero
@@ -156,31 +197,47 @@ def _forward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, sp
         f1 = feat[g, 1]
         f2 = feat[g, 2]
         f3 = feat[g, 3]
-        pmin = -(tau + TAU_MARGIN)  # power below this cannot reach alpha 1/255: skip exp
-        ry = span[g, 1]
+        ad = np.float64(a)
+        bd = np.float64(b)
+        cd = np.float64(c)
+        qd = math.exp(-ad)
         slope = span[g, 2]
         sa = span[g, 3]
         sb = span[g, 4]
-        r0 = max(y0, _ceil(my - ry - 0.5))
-        r1 = min(y1, _floor(my + ry - 0.5) + 1)
+        gx0 = max(x0, rect[g, 0] * TILE)   # the Gaussian reaches only the pixels of its own tiles
+        gx1 = min(x1, rect[g, 2] * TILE)
+        r0, r1 = _row_range(my, span[g, 1], y0, y1)
+        j = row_off[k]
         for py in range(r0, r1):
             dy = my - centres[py]
             ddy = np.float64(dy)
             hw = math.sqrt(max(sa - sb * ddy * ddy, 0.0)) + PIX_MARGIN
             cx = mx + slope * ddy - 0.5
-            q0 = max(x0, _ceil(cx - hw))
-            q1 = min(x1, _floor(cx + hw) + 1)
-            row = (py - y0) * TILE - x0
+            q0 = max(gx0, _ceil(cx - hw))
+            q1 = min(gx1, _floor(cx + hw) + 1)
+            if q1 <= q0:
+                q1 = q0
+            rows_q[j, 0] = q0
+            rows_q[j, 1] = q1
+            if q1 == q0:
+                j += 1
+                continue
+            dx0 = np.float64(mx) - (q0 + 0.5)
+            gd = math.exp(-0.5 * (ad * dx0 * dx0 + cd * ddy * ddy) - bd * dx0 * ddy)
+            rd = math.exp(ad * dx0 - 0.5 * ad + bd * ddy)
+            rows_g[j, 0] = gd
+            rows_g[j, 1] = rd
+            j += 1
+            row = (py - y0) * UNIT - x0
             for px in range(q0, q1):
                 p = row + px
+                gauss = gd
+                gd *= rd
+                rd *= qd
                 tp = trans[p]
                 if tp < zero:
                     continue
-                dx = mx - centres[px]
-                power = -half * (a * dx * dx + c * dy * dy) - b * dx * dy
-                if power > zero or power < pmin:
-                    continue
-                al = min(amax, o * math.exp(power))
+                al = min(amax, o * _cast(min(gauss, 1.0), one))
                 if al < amin:
                     continue
                 test_t = tp * (one - al)
@@ -198,7 +255,7 @@ def _forward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, sp
                 last[p] = k - start + 1
     for py in range(y0, y1):
         for px in range(x0, x1):
-            p = (py - y0) * TILE + (px - x0)
+            p = (py - y0) * UNIT + (px - x0)
             tp = abs(trans[p])
             out[py, px, 0] = acc[p, 0] + tp * bg[0]
             out[py, px, 1] = acc[p, 1] + tp * bg[1]
@@ -210,44 +267,43 @@ def _forward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, sp
 
 
 @njit(parallel=True, cache=True)
-def forward_kernel(width, height, ntx, offsets, ids, work_starts, work_tiles, means2d, conics, opac, span, feat,
-                   bg, centres, consts, out, t_final, n_contrib):
-    """Composite front to back, tiles split over workers by ``work_starts``/``work_tiles``.
+def forward_kernel(width, height, nux, offsets, ids, work_starts, work_tiles, rect, means2d, conics, opac, span,
+                   feat, bg, centres, consts, row_off, rows_q, rows_g, out, t_final, n_contrib):
+    """Composite front to back, work units split over workers by ``work_starts``/``work_tiles``.
 
     out (H, W, 5) receives colour over ``bg`` (3), depth, alpha; t_final (H, W) the final
     transmittance; n_contrib (H, W) int32 one past the tile-list position of the last Gaussian
-    a pixel used (0 = none).
+    a pixel used (0 = none). Row records (span start and end ``rows_q`` (R, 2), G and its ratio at the
+    span start ``rows_g`` (R, 2)) are written from ``row_off`` (E,) on, for the backward pass.
     """
     for w in prange(work_starts.shape[0] - 1):
         for j in range(work_starts[w], work_starts[w + 1]):
-            _forward_tile(work_tiles[j], width, height, ntx, offsets, ids, means2d, conics, opac, span, feat, bg,
-                          centres, consts, out, t_final, n_contrib)
+            _forward_tile(work_tiles[j], width, height, nux, offsets, ids, rect, means2d, conics, opac, span, feat,
+                          bg, centres, consts, row_off, rows_q, rows_g, out, t_final, n_contrib)
 
 
 @njit(cache=True)
-def _backward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, span, feat, bg, centres, consts,
-                   t_final, n_contrib, grad_out, grad_entries):
+def _backward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, opac, span, feat, bg, centres,
+                   consts, row_off, rows_q, rows_g, t_final, n_contrib, grad_out, grad_entries):
     half = consts[C_HALF]
     amax = consts[C_AMAX]
     amin = consts[C_AMIN]
     one = consts[C_ONE]
     zero = consts[C_ZERO]
-    tx = t % ntx
-    ty = t // ntx
-    x0 = tx * TILE
-    y0 = ty * TILE
-    x1 = min(x0 + TILE, width)
+    x0 = (t % nux) * UNIT
+    y0 = (t // nux) * TILE
+    x1 = min(x0 + UNIT, width)
     y1 = min(y0 + TILE, height)
     start = offsets[t]
-    trans = np.ones(TILE * TILE, dtype=feat.dtype)
-    suffix = np.zeros(TILE * TILE, dtype=feat.dtype)   # sum over later Gaussians of (f . g) w
-    bgterm = np.zeros(TILE * TILE, dtype=feat.dtype)   # T_final (bg . g)
-    gpix = np.zeros((TILE * TILE, NCH), dtype=feat.dtype)
-    last = np.zeros(TILE * TILE, dtype=np.int32)
+    trans = np.ones(UPIX, dtype=feat.dtype)
+    suffix = np.zeros(UPIX, dtype=feat.dtype)   # sum over later Gaussians of (f . g) w
+    bgterm = np.zeros(UPIX, dtype=feat.dtype)   # T_final (bg . g)
+    gpix = np.zeros((UPIX, NCH), dtype=feat.dtype)
+    last = np.zeros(UPIX, dtype=np.int32)
     max_last = 0
     for py in range(y0, y1):
         for px in range(x0, x1):
-            p = (py - y0) * TILE + (px - x0)
+            p = (py - y0) * UNIT + (px - x0)
             trans[p] = t_final[py, px]
             for ch in range(NCH):
                 gpix[p, ch] = grad_out[py, px, ch]
@@ -280,30 +336,27 @@ def _backward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, s
         d_f1 = zero
         d_f2 = zero
         d_f3 = zero
-        pmin = -(tau + TAU_MARGIN)
-        ry = span[g, 1]
-        slope = span[g, 2]
-        sa = span[g, 3]
-        sb = span[g, 4]
-        r0 = max(y0, _ceil(my - ry - 0.5))
-        r1 = min(y1, _floor(my + ry - 0.5) + 1)
+        qd = math.exp(-np.float64(a))
+        r0, r1 = _row_range(my, span[g, 1], y0, y1)
         for py in range(r0, r1):
+            j = row_off[k] + py - r0
+            q0 = rows_q[j, 0]
+            q1 = rows_q[j, 1]
+            if q1 == q0:
+                continue
+            gd = rows_g[j, 0]
+            rd = rows_g[j, 1]
             dy = my - centres[py]
-            ddy = np.float64(dy)
-            hw = math.sqrt(max(sa - sb * ddy * ddy, 0.0)) + PIX_MARGIN
-            cx = mx + slope * ddy - 0.5
-            q0 = max(x0, _ceil(cx - hw))
-            q1 = min(x1, _floor(cx + hw) + 1)
-            row = (py - y0) * TILE - x0
+            row = (py - y0) * UNIT - x0
             for px in range(q0, q1):
                 p = row + px
+                g64 = gd
+                gd *= rd
+                rd *= qd
                 if kk >= last[p]:
                     continue
                 dx = mx - centres[px]
-                power = -half * (a * dx * dx + c * dy * dy) - b * dx * dy
-                if power > zero or power < pmin:
-                    continue
-                gauss = math.exp(power)
+                gauss = _cast(min(g64, 1.0), one)
                 raw = o * gauss
                 al = min(amax, raw)
                 if al < amin:
@@ -344,8 +397,8 @@ def _backward_tile(t, width, height, ntx, offsets, ids, means2d, conics, opac, s
 
 
 @njit(parallel=True, cache=True)
-def backward_kernel(width, height, ntx, offsets, ids, work_starts, work_tiles, means2d, conics, opac, span, feat,
-                    bg, centres, consts, t_final, n_contrib, grad_out, grad_entries):
+def backward_kernel(width, height, nux, offsets, ids, work_starts, work_tiles, rect, means2d, conics, opac, span,
+                    feat, bg, centres, consts, row_off, rows_q, rows_g, t_final, n_contrib, grad_out, grad_entries):
     """Back-to-front gradients per tile-list entry.
 
     grad_out (H, W, 5): dL/d(colour, depth, alpha). grad_entries (E, 10), zero-initialised, receives
@@ -353,8 +406,8 @@ def backward_kernel(width, height, ntx, offsets, ids, work_starts, work_tiles, m
     """
     for w in prange(work_starts.shape[0] - 1):
         for j in range(work_starts[w], work_starts[w + 1]):
-            _backward_tile(work_tiles[j], width, height, ntx, offsets, ids, means2d, conics, opac, span, feat, bg,
-                           centres, consts, t_final, n_contrib, grad_out, grad_entries)
+            _backward_tile(work_tiles[j], width, height, nux, offsets, ids, rect, means2d, conics, opac, span, feat,
+                           bg, centres, consts, row_off, rows_q, rows_g, t_final, n_contrib, grad_out, grad_entries)
 
 
 @njit(cache=True)

@@ -27,40 +27,34 @@ def _basis(x, y, z):
 
 
 @njit(cache=True, inline="always")
-def _basis_grad(k, x, y, z):
-    """Gradient (d/dx, d/dy, d/dz) of basis function k."""
+def _db(sh, i, k, nb, gc0, gc1, gc2):
+    """dL/d(basis k) = sum over channels of coefficient * colour gradient (0 beyond the active degree)."""
+    if k >= nb:
+        return 0.0
+    return np.float64(sh[i, k, 0]) * gc0 + np.float64(sh[i, k, 1]) * gc1 + np.float64(sh[i, k, 2]) * gc2
+
+
+@njit(cache=True, inline="always")
+def _dir_grad(sh, i, nb, gc0, gc1, gc2, x, y, z):
+    """dL/d(view direction) through the SH basis functions (written out, no per-k branching)."""
     xx, yy, zz = x * x, y * y, z * z
-    if k == 0:
-        return 0.0, 0.0, 0.0
-    if k == 1:
-        return 0.0, -C1, 0.0
-    if k == 2:
-        return 0.0, 0.0, C1
-    if k == 3:
-        return -C1, 0.0, 0.0
-    if k == 4:
-        return C2[0] * y, C2[0] * x, 0.0
-    if k == 5:
-        return 0.0, C2[1] * z, C2[1] * y
-    if k == 6:
-        return -2.0 * C2[2] * x, -2.0 * C2[2] * y, 4.0 * C2[2] * z
-    if k == 7:
-        return C2[3] * z, 0.0, C2[3] * x
-    if k == 8:
-        return 2.0 * C2[4] * x, -2.0 * C2[4] * y, 0.0
-    if k == 9:
-        return C3[0] * 6.0 * x * y, C3[0] * (3.0 * xx - 3.0 * yy), 0.0
-    if k == 10:
-        return C3[1] * y * z, C3[1] * x * z, C3[1] * x * y
-    if k == 11:
-        return -2.0 * C3[2] * x * y, C3[2] * (4.0 * zz - xx - 3.0 * yy), 8.0 * C3[2] * y * z
-    if k == 12:
-        return -6.0 * C3[3] * x * z, -6.0 * C3[3] * y * z, C3[3] * (6.0 * zz - 3.0 * xx - 3.0 * yy)
-    if k == 13:
-        return C3[4] * (4.0 * zz - 3.0 * xx - yy), -2.0 * C3[4] * x * y, 8.0 * C3[4] * x * z
-    if k == 14:
-        return 2.0 * C3[5] * x * z, -2.0 * C3[5] * y * z, C3[5] * (xx - yy)
-    return C3[6] * (3.0 * xx - 3.0 * yy), -6.0 * C3[6] * x * y, 0.0
+    d1, d2, d3 = _db(sh, i, 1, nb, gc0, gc1, gc2), _db(sh, i, 2, nb, gc0, gc1, gc2), _db(sh, i, 3, nb, gc0, gc1, gc2)
+    d4, d5, d6 = _db(sh, i, 4, nb, gc0, gc1, gc2), _db(sh, i, 5, nb, gc0, gc1, gc2), _db(sh, i, 6, nb, gc0, gc1, gc2)
+    d7, d8, d9 = _db(sh, i, 7, nb, gc0, gc1, gc2), _db(sh, i, 8, nb, gc0, gc1, gc2), _db(sh, i, 9, nb, gc0, gc1, gc2)
+    d10, d11 = _db(sh, i, 10, nb, gc0, gc1, gc2), _db(sh, i, 11, nb, gc0, gc1, gc2)
+    d12, d13 = _db(sh, i, 12, nb, gc0, gc1, gc2), _db(sh, i, 13, nb, gc0, gc1, gc2)
+    d14, d15 = _db(sh, i, 14, nb, gc0, gc1, gc2), _db(sh, i, 15, nb, gc0, gc1, gc2)
+    gx = (-C1 * d3 + C2[0] * y * d4 - 2.0 * C2[2] * x * d6 + C2[3] * z * d7 + 2.0 * C2[4] * x * d8
+          + C3[0] * 6.0 * x * y * d9 + C3[1] * y * z * d10 - 2.0 * C3[2] * x * y * d11 - 6.0 * C3[3] * x * z * d12
+          + C3[4] * (4.0 * zz - 3.0 * xx - yy) * d13 + 2.0 * C3[5] * x * z * d14 + C3[6] * (3.0 * xx - 3.0 * yy) * d15)
+    gy = (-C1 * d1 + C2[0] * x * d4 + C2[1] * z * d5 - 2.0 * C2[2] * y * d6 - 2.0 * C2[4] * y * d8
+          + C3[0] * (3.0 * xx - 3.0 * yy) * d9 + C3[1] * x * z * d10 + C3[2] * (4.0 * zz - xx - 3.0 * yy) * d11
+          - 6.0 * C3[3] * y * z * d12 - 2.0 * C3[4] * x * y * d13 - 2.0 * C3[5] * y * z * d14
+          - 6.0 * C3[6] * x * y * d15)
+    gz = (C1 * d2 + C2[1] * y * d5 + 4.0 * C2[2] * z * d6 + C2[3] * x * d7
+          + C3[1] * x * y * d10 + 8.0 * C3[2] * y * z * d11 + C3[3] * (6.0 * zz - 3.0 * xx - 3.0 * yy) * d12
+          + 8.0 * C3[4] * x * z * d13 + C3[5] * (xx - yy) * d14)
+    return gx, gy, gz
 
 
 @njit(cache=True, inline="always")
@@ -296,19 +290,11 @@ def project_backward(means, quats, scales, sh, degree, view, intr, width, height
         gc0 = _color_grad(sh, i, nb, bas, 0, g_colors)
         gc1 = _color_grad(sh, i, nb, bas, 1, g_colors)
         gc2 = _color_grad(sh, i, nb, bas, 2, g_colors)
-        de0 = 0.0
-        de1 = 0.0
-        de2 = 0.0
         for k in range(nb):
             d_sh[i, k, 0] = bas[k] * gc0
             d_sh[i, k, 1] = bas[k] * gc1
             d_sh[i, k, 2] = bas[k] * gc2
-            dbk = np.float64(sh[i, k, 0]) * gc0 + np.float64(sh[i, k, 1]) * gc1 + np.float64(sh[i, k, 2]) * gc2
-            if k > 0:
-                gx, gy, gz = _basis_grad(k, e0, e1, e2)
-                de0 += dbk * gx
-                de1 += dbk * gy
-                de2 += dbk * gz
+        de0, de1, de2 = _dir_grad(sh, i, nb, gc0, gc1, gc2, e0, e1, e2)
         edot = e0 * de0 + e1 * de1 + e2 * de2
         d_means[i, 0] = dm0 + (de0 - e0 * edot) / vn
         d_means[i, 1] = dm1 + (de1 - e1 * edot) / vn
