@@ -25,13 +25,17 @@ def pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sample_positions(flow: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(map_x, map_y, in_bounds) for an (H, W, 2) flow: the sample position x + flow(x) and
-    whether it lies inside [0, W-1] x [0, H-1]."""
-    h, w = flow.shape[:2]
-    xs, ys = pixel_grid(h, w)
-    map_x = xs + flow[..., 0]
-    map_y = ys + flow[..., 1]
-    inside = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+    """(map_x, map_y, inside) for an (H, W, 2) flow: (H, W) float32 sample positions
+    x + flow(x), replaced by x itself where x + flow(x) leaves [0, W-1] x [0, H-1], and the
+    (H, W) bool ``inside`` telling which positions were kept."""
+    from plantbench.flow import _kernels
+
+    f = np.ascontiguousarray(flow, dtype=np.float32)
+    h, w = f.shape[:2]
+    map_x = np.empty((h, w), np.float32)
+    map_y = np.empty((h, w), np.float32)
+    inside = np.empty((h, w), np.bool_)
+    _kernels.sample_maps(f, map_x, map_y, inside)
     return map_x, map_y, inside
 
 
@@ -44,10 +48,7 @@ def warp(image: np.ndarray, flow: np.ndarray, *, positions=None) -> np.ndarray:
     h, w = flow.shape[:2]
     if image.shape[:2] != (h, w):
         raise ValueError(f"image {image.shape[:2]} and flow {flow.shape[:2]} differ in size")
-    map_x, map_y, inside = positions if positions is not None else sample_positions(flow)
-    xs, ys = pixel_grid(h, w)
-    map_x = np.where(inside, map_x, xs)
-    map_y = np.where(inside, map_y, ys)
+    map_x, map_y, _ = positions if positions is not None else sample_positions(flow)
     src = np.ascontiguousarray(image, dtype=np.float32)
     return cv2.remap(src, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
@@ -56,16 +57,19 @@ def consistency_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, *, alpha: float =
                      positions=None) -> np.ndarray:
     """(H, W) bool, True where the forward-backward check passes (Brox/Sundaram; DyCheck):
     occluded where |f_fw + f_bw(x + f_fw)|^2 > alpha (|f_fw|^2 + |f_bw(x + f_fw)|^2) + beta,
-    with f_bw sampled bilinearly at x + f_fw (pixels^2 units for beta)."""
+    with f_bw sampled bilinearly at x + f_fw (beta in pixels^2). Where x + f_fw leaves the
+    image, f_bw is read at x (``valid_mask`` rejects those pixels anyway)."""
     import cv2
+
+    from plantbench.flow import _kernels
 
     map_x, map_y, _ = positions if positions is not None else sample_positions(flow_fw)
     bw_at = cv2.remap(np.ascontiguousarray(flow_bw, dtype=np.float32), map_x, map_y, cv2.INTER_LINEAR,
                       borderMode=cv2.BORDER_REPLICATE)
-    total = flow_fw + bw_at
-    lhs = np.einsum("hwc,hwc->hw", total, total)
-    rhs = alpha * (np.einsum("hwc,hwc->hw", flow_fw, flow_fw) + np.einsum("hwc,hwc->hw", bw_at, bw_at)) + beta
-    return lhs <= rhs
+    out = np.empty(flow_fw.shape[:2], np.bool_)
+    _kernels.forward_backward_ok(np.ascontiguousarray(flow_fw, dtype=np.float32), bw_at, np.float32(alpha),
+                                 np.float32(beta), out)
+    return out
 
 
 def valid_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, **kwargs) -> np.ndarray:
