@@ -264,3 +264,23 @@ def test_fit_removes_floaters_in_front_of_cameras(tmp_path):
     kept = torch.as_tensor(read_ply(latest_ply(on.model_dir)[0]).means)
     viewmats = torch.stack([torch.tensor(v.pose.matrix, dtype=torch.float32) for v in scene.views])
     assert not near_camera_mask(kept, viewmats).any()
+
+
+# -- a synthetic plant scene (plantbench synth) ----------------------------------------------------
+def test_fit_on_a_synthetic_plant_scene_at_wind_0(tmp_path):
+    """16 views at 64x48 of a sugar beet on textured soil (64 spp), wind 0, tiny preset."""
+    from plantbench.synth.groundtruth import load_ground_truth
+
+    scene_dir = tmp_path / "beet"
+    main(["synth", str(scene_dir), "--crop", "sugar_beet", "--wind", "0", "--size", "64x48", "--views", "4",
+          "--novel", "4", "--spp", "64", "--seed", "0"])
+    scene = load_scene(scene_dir)
+    method = GaussianSplatting({"preset": "tiny", "max_gaussians": 8000})
+    fit = method.fit(scene, tmp_path / "model", seed=0)
+    train = [_psnr(r.color, read_image(scene.image_path(scene.view(r.name))))
+             for r in method.render(fit.model_dir, cameras_of(scene))]
+    gt = load_ground_truth(scene_dir)
+    novel = [_psnr(r.color, gt.novel_images[r.name]) for r in method.render(fit.model_dir, cameras_of(gt.novel))]
+    print(f"\nsynthetic beet, {fit.steps} steps, {fit.stats['gaussians']} Gaussians: training-view PSNR "
+          f"{np.mean(train):.2f} dB, canonical novel-view PSNR {np.mean(novel):.2f} dB")
+    assert np.mean(train) > 22.0 and np.mean(novel) > 18.0

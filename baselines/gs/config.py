@@ -6,9 +6,9 @@ Presets (``PRESETS``) fix a step budget and a schedule for it:
   to 15 000, opacity reset every 3 000, SH degree +1 every 1 000, no cap on the Gaussians).
 - ``small``: 3 000 steps for CPU runs of ``small``-sized scenes (256x192, ~100 views):
   densify every 50 from 100 to 1 500, opacity reset at 1 000, SH +1 every 250, at most
-  200 000 Gaussians.
+  50 000 Gaussians.
 - ``tiny``: 500 steps for tests and the demo: densify every 20 from 50 to 250, no opacity
-  reset, SH +1 every 100, at most 50 000 Gaussians.
+  reset, SH +1 every 100, at most 10 000 Gaussians.
 
 A step budget other than the preset's own (``--steps N``) rescales every schedule field
 (densify_from/until/interval, opacity_reset_interval, sh_interval, checkpoint_every) by
@@ -66,7 +66,7 @@ class GSConfig:
     prune_world_size: float = 0.1  # fraction of the scene extent
     opacity_reset_interval: int = 1000  # 0: never
     opacity_reset_value: float = 0.01
-    max_gaussians: int = 200_000  # 0: no cap
+    max_gaussians: int = 50_000  # 0: no cap
     # the paper's floater removal (metres, camera frame); 0 disables
     floater_depth: float = 0.30
     floater_radius: float = 0.60
@@ -106,7 +106,7 @@ PRESETS: dict[str, GSConfig] = {
                       max_gaussians=0, checkpoint_every=1000),
     "small": GSConfig(preset="small"),
     "tiny": GSConfig(preset="tiny", steps=500, sh_interval=100, densify_from=50, densify_until=250,
-                     densify_interval=20, opacity_reset_interval=0, max_gaussians=50_000,
+                     densify_interval=20, opacity_reset_interval=0, max_gaussians=10_000,
                      checkpoint_every=100),
 }
 
