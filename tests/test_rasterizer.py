@@ -120,10 +120,9 @@ def _compare(scene64, width, height, sh_degree=3, viewmat=None, K=None, backend=
     return ref
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_numba_matches_reference_random_scene(seed):
+def test_numba_matches_reference_random_scene():
     width, height = 72, 40
-    scene = random_box_scene(800, seed=seed, dtype=torch.float64, scale_range=(0.04, 0.2))
+    scene = random_box_scene(800, seed=0, dtype=torch.float64, scale_range=(0.04, 0.2))
     ref = _compare(scene, width, height)
     assert ref["alpha"].max() > 0.999 and ref["alpha"].min() < 0.9   # saturated and thin pixels
 

@@ -44,7 +44,7 @@ class _Project(torch.autograd.Function):
     def backward(ctx, g_means2d, g_conics, g_colors, g_depths, _g_radii, _g_rect):
         arrs, sh_degree, view, intr, width, height, campos, radii = ctx.saved
         dtype = arrs[0].dtype
-        grads = [np.zeros_like(a) for a in arrs]
+        grads = [np.empty_like(a) for a in arrs]  # every entry is written by the kernel
         gin = []
         for g, shape in ((g_means2d, (radii.shape[0], 2)), (g_conics, (radii.shape[0], 3)),
                          (g_colors, (radii.shape[0], 3)), (g_depths, (radii.shape[0],))):
