@@ -72,6 +72,7 @@ class GSConfig:
     floater_radius: float = 0.60
     # bookkeeping
     checkpoint_every: int = 500
+    final_psnr: bool = True  # render every training view once at the end for stats["train_psnr"]
     backend: str = "auto"
     threads: int = 0  # torch threads; 0: leave torch's default
 

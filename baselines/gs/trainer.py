@@ -271,8 +271,10 @@ def train(scene: Scene, model_dir: str | Path, cfg: GSConfig, *, images: Mapping
         mask = near_camera_mask(g.p["means"].detach(), viewmats, cfg.floater_depth, cfg.floater_radius)
         state.totals["floaters"] += prune_mask(g, mask, state.stats)
     fit_seconds = time.perf_counter() - t0
-    with torch.no_grad():
-        scores = [psnr(render_view(g, v, state.sh_active, bg_fixed, cfg.backend).color, v.image) for v in views]
+    scores = [float("nan")]
+    if cfg.final_psnr:
+        with torch.no_grad():
+            scores = [psnr(render_view(g, v, state.sh_active, bg_fixed, cfg.backend).color, v.image) for v in views]
     write_ply(ply_path(model_dir, cfg.steps), g.to_cloud())
     summary = {"steps": cfg.steps, "seconds": fit_seconds, "resumed_from": resumed_from, "fingerprint": fp,
                "stats": {**state.totals, "gaussians": len(g), "sh_degree": state.sh_active,

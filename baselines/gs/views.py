@@ -29,17 +29,17 @@ class TrainView:
     image: Tensor | None = None
 
 
-def camera_tensors(camera: Camera, pose: Pose, where: Path | str | None = None) -> tuple[Tensor, Tensor]:
+def camera_tensors(camera: Camera, pose: Pose, where: Path | None = None, name: str = "") -> tuple[Tensor, Tensor]:
     """(viewmat (4, 4), K (3, 3)) float32 of a pinhole camera; distorted cameras are refused."""
     if camera.is_distorted:
-        raise UserError(f"{camera.model} camera with distortion; the GS rasteriser renders pinhole cameras",
-                        path=where, fix="undistort the scene first (plantbench convert --undistort)")
+        raise UserError(f"{camera.model} camera of {name!r} has distortion; the GS rasteriser renders pinhole "
+                        "cameras", path=where, fix="undistort the scene first: plantbench convert SRC DST --factor 1")
     return torch.tensor(pose.matrix, dtype=torch.float32), torch.tensor(camera.K, dtype=torch.float32)
 
 
 def spec_view(spec: CameraSpec) -> TrainView:
     """A render-only view from a CameraSpec."""
-    viewmat, K = camera_tensors(spec.camera, spec.pose, spec.name)
+    viewmat, K = camera_tensors(spec.camera, spec.pose, name=spec.name)
     return TrainView(spec.name, viewmat, K, spec.camera.width, spec.camera.height)
 
 
@@ -57,7 +57,7 @@ def load_views(scene: Scene, images: Mapping[str, Path] | None = None) -> list[T
     out = []
     for v in scene.views:
         cam = scene.camera(v)
-        viewmat, K = camera_tensors(cam, v.pose, sparse)
+        viewmat, K = camera_tensors(cam, v.pose, sparse, v.name)
         path = images.get(v.name, scene.image_path(v))
         img = read_image(path)
         if img.shape[:2] != (cam.height, cam.width):
