@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
@@ -117,6 +118,44 @@ def _timed(fn, repeats: int) -> tuple[float, float, object]:
     return first, statistics.median(times), res
 
 
+def _max_rel_dev(got, ref) -> float:
+    return max((a - b).abs().max().item() / max(b.abs().max().item(), 1e-12) for a, b in zip(got, ref, strict=True))
+
+
+def measure(width: int, height: int, n: int, composite, repeats: int, reference_repeats: int) -> tuple:
+    """Time the three rasterizers on one random scene; returns the table row and the deviations."""
+    scene = {k: v.requires_grad_() for k, v in random_box_scene(n, seed=0).items()}
+    vm, K = look_camera(width, height)
+    bg = torch.tensor([0.2, 0.3, 0.4])
+    g = torch.Generator().manual_seed(1)
+    wc, wd, wa = (torch.randn(height, width, 3, generator=g), torch.randn(height, width, generator=g),
+                  torch.randn(height, width, generator=g))
+
+    def step(render):
+        for v in scene.values():
+            v.grad = None
+        color, depth, alpha, *extra = render()
+        ((color * wc).sum() + (depth * wd).sum() + (alpha * wa).sum()).backward()
+        return (color.detach(), depth.detach(), alpha.detach(), scene["means"].grad.clone(), *extra)
+
+    def ours(backend):
+        def render():
+            out = rasterize(**scene, viewmat=vm, K=K, width=width, height=height, sh_degree=3, background=bg,
+                            backend=backend)
+            return out.color, out.depth, out.alpha
+        return render
+
+    def pairs():
+        return rasterize_pairs(composite, **scene, viewmat=vm, K=K, width=width, height=height, sh_degree=3,
+                               background=bg)
+
+    first_nb, t_nb, r_nb = _timed(lambda: step(ours("numba")), repeats)
+    first_pp, t_pp, r_pp = _timed(lambda: step(pairs), repeats)
+    first_ref, t_ref, r_ref = _timed(lambda: step(ours("torch")), reference_repeats)
+    return (f"{width}x{height}", n, r_pp[4], t_ref, t_pp, t_nb, first_pp, first_nb, _max_rel_dev(r_nb, r_ref),
+            _max_rel_dev(r_pp[:4], r_ref))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
@@ -131,45 +170,15 @@ def main() -> None:
     pairs_name = "pairs" if args.no_compile else "pairs+compile"
     rows = []
     for idx in (int(i) for i in args.sizes.split(",")):
-        width, height, n = SIZES[idx]
-        scene = {k: v.requires_grad_() for k, v in random_box_scene(n, seed=0).items()}
-        vm, K = look_camera(width, height)
-        bg = torch.tensor([0.2, 0.3, 0.4])
-        g = torch.Generator().manual_seed(1)
-        wc, wd, wa = (torch.randn(height, width, 3, generator=g), torch.randn(height, width, generator=g),
-                      torch.randn(height, width, generator=g))
-
-        def step(render):
-            for v in scene.values():
-                v.grad = None
-            color, depth, alpha, *extra = render()
-            ((color * wc).sum() + (depth * wd).sum() + (alpha * wa).sum()).backward()
-            return (color.detach(), depth.detach(), alpha.detach(), scene["means"].grad.clone(), *extra)
-
-        def ours(backend):
-            def render():
-                out = rasterize(**scene, viewmat=vm, K=K, width=width, height=height, sh_degree=3, background=bg,
-                                backend=backend)
-                return out.color, out.depth, out.alpha
-            return render
-
-        def pairs():
-            return rasterize_pairs(composite, **scene, viewmat=vm, K=K, width=width, height=height, sh_degree=3,
-                                   background=bg)
-
-        first_nb, t_nb, r_nb = _timed(lambda: step(ours("numba")), args.repeats)
-        first_pp, t_pp, r_pp = _timed(lambda: step(pairs), args.repeats)
-        first_ref, t_ref, r_ref = _timed(lambda: step(ours("torch")), args.reference_repeats)
-        err_nb = max((a - b).abs().max().item() / max(b.abs().max().item(), 1e-12) for a, b in zip(r_nb, r_ref))
-        err_pp = max((a - b).abs().max().item() / max(b.abs().max().item(), 1e-12)
-                     for a, b in zip(r_pp[:4], r_ref))
-        rows.append((f"{width}x{height}", n, r_pp[4], t_ref, t_pp, t_nb, first_pp, first_nb, err_nb, err_pp))
-        print(f"{width}x{height}/{n}: reference {t_ref:.3f}s  {pairs_name} {t_pp:.4f}s  numba {t_nb:.4f}s  "
+        row = measure(*SIZES[idx], composite, args.repeats, args.reference_repeats)
+        rows.append(row)
+        size, n, _, t_ref, t_pp, t_nb, first_pp, first_nb, err_nb, err_pp = row
+        print(f"{size}/{n}: reference {t_ref:.3f}s  {pairs_name} {t_pp:.4f}s  numba {t_nb:.4f}s  "
               f"(first calls: {pairs_name} {first_pp:.1f}s, numba {first_nb:.2f}s; max rel. deviation from the "
               f"reference: numba {err_nb:.1e}, {pairs_name} {err_pp:.1e})", flush=True)
 
-    print(f"\nforward+backward per view, median, {args.threads} threads "
-          f"(torch {torch.__version__}, numba {numba.__version__})\n")
+    print(f"\nforward+backward per view, median, {args.threads} threads (torch {torch.__version__}, numba "
+          f"{numba.__version__}; 1-minute load average at the end: {os.getloadavg()[0]:.1f})\n")
     print(f"| image / Gaussians | pairs | reference (torch) | {pairs_name} | numba | reference / numba "
           f"| {pairs_name} / numba |")
     print("|---|---|---|---|---|---|---|")
