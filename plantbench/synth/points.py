@@ -54,7 +54,8 @@ def _sample_mesh(part: MeshPart, n: int, rng: np.random.Generator) -> tuple[np.n
 
 
 def sample_points(assets: SceneAssets, n: int, radius: float, seed: int) -> SurfacePoints:
-    """``n`` points: half on the plant, 5 % on the markers, the rest on the open soil within ``radius``."""
+    """``n`` points: half on the plant, 5 % on the markers, the rest on the open soil within ``radius``
+    (uniform in distance from the plant axis, so the density falls off as 1/r)."""
     rng = np.random.default_rng([seed, 10])
     plant = assets.plant
     n_marker = int(round(MARKER_FRACTION * n)) if assets.board is not None else 0
@@ -72,9 +73,9 @@ def sample_points(assets: SceneAssets, n: int, radius: float, seed: int) -> Surf
         label.append(np.full(n_marker, LABEL_MARKER, np.uint8))
         leaf.append(np.full(n_marker, -1))
     xyz_s = np.zeros((0, 3))
-    while len(xyz_s) < n_soil:  # uniform on the disc, not under a marker plate
-        m = 2 * (n_soil - len(xyz_s)) + 16
-        r = radius * np.sqrt(rng.random(m))
+    while len(xyz_s) < n_soil:  # uniform in radius (density ~ 1/r, as features thin out with distance),
+        m = 2 * (n_soil - len(xyz_s)) + 16  # not under a marker plate
+        r = radius * rng.random(m)
         phi = rng.uniform(0, 2 * np.pi, m)
         cand = np.stack([r * np.cos(phi), r * np.sin(phi), np.zeros(m)], 1)
         if assets.board is not None:

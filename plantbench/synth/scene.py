@@ -252,12 +252,32 @@ def _finish_views(views: list[View], keep: np.ndarray, new_id: np.ndarray) -> li
     return out
 
 
+def _ground_footprint(captures: list[CaptureView], camera) -> float:
+    """Largest distance from the plant axis at which a view sees the ground (m): rays through
+    the image border hitting z = 0 (rays at or above the horizon are left out)."""
+    w, h = camera.width, camera.height
+    border = np.array([[0, 0], [w / 2, 0], [w, 0], [0, h / 2], [w, h / 2], [0, h], [w / 2, h], [w, h]], float)
+    rays = camera.unproject(border)
+    reach = 0.0
+    for c in captures:
+        d = rays @ c.pose.R  # camera rays in world axes (R^T applied row-wise)
+        o = c.pose.center
+        down = d[:, 2] < -1e-6
+        t = -o[2] / d[down, 2]
+        hits = o[:2] + t[:, None] * d[down, :2]
+        if len(hits):
+            reach = max(reach, float(np.linalg.norm(hits, axis=1).max()))
+    return reach
+
+
 def _write_models(plan: _Plan, root: Path) -> dict:
     """sparse/0 and gt/novel/sparse/0 (points with >= 2 observations), cards, views.csv."""
     from plantbench.io.colmap import write_model
 
     cfg = plan.cfg
-    pts = sample_points(plan.assets, cfg.render.points, 1.5 * plan.assets.subject_radius(np.pi / 2), cfg.seed)
+    subject = plan.assets.subject_radius(np.pi / 2)
+    soil = max(1.5 * subject, min(8.0 * subject, _ground_footprint(plan.captures, plan.camera)))
+    pts = sample_points(plan.assets, cfg.render.points, soil, cfg.seed)
     views, seen = _views_with_points(plan.captures, plan.camera, pts.xyz, root / "gt" / "canonical" / "depth")
     keep = seen >= 2
     new_id = np.full(len(pts.xyz), -1, np.int64)
