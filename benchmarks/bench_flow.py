@@ -13,7 +13,10 @@ meaningless and printed as such).
     python benchmarks/bench_flow.py [--threads 2] [--images 20] [--rounds 3] [--raft-repeats 1] [--no-raft]
 
 Times are the best of ``--rounds`` rounds, since the machine may be shared; the load
-average at start and end is printed.
+average at start and end is printed. CPU seconds (all threads of this process) are printed
+beside wall seconds: other processes inflate wall time far more than CPU time, and on a
+dedicated machine a compute-bound run takes at most its CPU time, so 1 / (CPU s per image)
+is a conservative estimate of the throughput there.
 """
 
 from __future__ import annotations
@@ -59,16 +62,31 @@ def make_pair(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return gt, pred, truth
 
 
-def best_of(fn, repeats: int, warmup=None) -> float:
-    """Smallest wall time of ``repeats`` calls after one warm-up call (``warmup``, default
-    ``fn``), since the machine may be shared."""
+class Timing(float):
+    """A wall time in seconds that also carries ``cpu``: the process CPU seconds (all threads)."""
+
+    cpu: float
+
+    def __new__(cls, wall: float, cpu: float):
+        obj = super().__new__(cls, wall)
+        obj.cpu = cpu
+        return obj
+
+    def __truediv__(self, n):
+        return Timing(float(self) / n, self.cpu / n)
+
+
+def best_of(fn, repeats: int, warmup=None) -> Timing:
+    """Smallest wall time (and smallest CPU time) of ``repeats`` calls after one warm-up call
+    (``warmup``, default ``fn``), since the machine may be shared."""
     (warmup or fn)()
-    best = float("inf")
+    wall = cpu = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return Timing(wall, cpu)
 
 
 def main() -> None:
@@ -97,8 +115,8 @@ def main() -> None:
     inner = (slice(24, -24), slice(24, -24))
 
     # 1. flow backends
-    print("| backend | flow downsample | s per pair | EPE mean px (inner, 3 pairs) | weights |")
-    print("|---|---|---|---|---|")
+    print("| backend | flow downsample | s per pair (wall) | CPU s per pair | EPE mean px (inner, 3 pairs) | weights |")
+    print("|---|---|---|---|---|---|")
     for name, r in [(b, 1) for b in BACKENDS] + [("dis-medium", 2)]:
         note = "none needed"
         gt, pred, truth = pairs[0]
@@ -125,7 +143,7 @@ def main() -> None:
             epe = np.mean([np.linalg.norm(estimate_flow(est, g, p, r) - t, axis=-1)[inner].mean()
                            for g, p, t in pairs[:3]])
             epe_s = f"{epe:.3f}"
-        print(f"| {name} | {r} | {sec:.3f} | {epe_s} | {note} |")
+        print(f"| {name} | {r} | {sec:.3f} | {sec.cpu:.3f} | {epe_s} | {note} |")
 
     # 2. warped PSNR + SSIM, end to end
     def torchmetrics_scores(a, b):
@@ -141,8 +159,9 @@ def main() -> None:
             scorer(warped, gt)
 
     ours = lambda a, b: (psnr(a, b), ssim(a, b))  # noqa: E731
-    print(f"\n| pipeline (flow + warp + PSNR + SSIM), {args.images} images | images/s | s/image | vs baseline |")
-    print("|---|---|---|---|")
+    print(f"\n| pipeline (flow + warp + PSNR + SSIM), {args.images} images | images/s (wall) | s/image | "
+          "CPU s/image | 1 / CPU s | vs baseline (wall) |")
+    print("|---|---|---|---|---|---|")
     rows = []
     for name, r in (("dis-ultrafast", 1), ("dis-fast", 1), ("dis-medium", 1), ("dis-medium", 2)):
         est = make_estimator(name)
@@ -150,8 +169,8 @@ def main() -> None:
         fast = best_of(lambda est=est, r=r: run(est, ours, r), args.rounds) / len(pairs)
         rows.append((name, base, fast))
         label = name if r == 1 else f"{name}, flow at 1/{r}"
-        print(f"| {label}, torchmetrics PSNR/SSIM (baseline) | {1 / base:.1f} | {base:.3f} | 1.00x |")
-        print(f"| {label}, plantbench PSNR/SSIM | {1 / fast:.1f} | {fast:.3f} | {base / fast:.2f}x |")
+        for what, t in (("torchmetrics PSNR/SSIM (baseline)", base), ("plantbench PSNR/SSIM", fast)):
+            print(f"| {label}, {what} | {1 / t:.1f} | {t:.3f} | {t.cpu:.3f} | {1 / t.cpu:.1f} | {base / t:.2f}x |")
     # parts of the dis-medium pipeline
     gt, pred, _ = pairs[0]
     est = make_estimator("dis-medium")
@@ -160,24 +179,25 @@ def main() -> None:
     parts = {"flow dis-medium": lambda: estimate_flow(est, gt, pred), "warp": lambda: warp(pred, flow),
              "psnr": lambda: psnr(warped, gt), "ssim (OpenCV)": lambda: ssim(warped, gt),
              "ssim (torchmetrics)": lambda: torchmetrics_scores(warped, gt)}
-    print("\n| step (one 1008x756 image) | ms |")
-    print("|---|---|")
+    print("\n| step (one 1008x756 image) | ms (wall) | CPU ms |")
+    print("|---|---|---|")
     for k, fn in parts.items():
-        print(f"| {k} | {best_of(fn, 5) * 1000:.1f} |")
+        t = best_of(fn, 5)
+        print(f"| {k} | {t * 1000:.1f} | {t.cpu * 1000:.1f} |")
 
     # 3. score_views, psnr + ssim, all variants
     gts = [p[0] for p in pairs]
     preds = [p[1] for p in pairs]
     print(f"\n| score_views psnr+ssim (direct, warped, warped_masked; 2 flows/view), {args.images} images "
-          "| images/s |")
-    print("|---|---|")
+          "| images/s (wall) | CPU s/image |")
+    print("|---|---|---|")
     for name in ("dis-fast", "dis-medium"):
         box = {}
         sec = best_of(lambda name=name, box=box: box.setdefault("r", score_views(
             preds, gts, flow=name, metrics=("psnr", "ssim"))), args.rounds) / len(pairs)
         res = box["r"]
         print(f"| {name} (mean psnr_warped {res.mean['psnr_warped']:.2f} dB, direct "
-              f"{res.mean['psnr_direct']:.2f} dB) | {1 / sec:.1f} |")
+              f"{res.mean['psnr_direct']:.2f} dB) | {1 / sec:.1f} | {sec.cpu:.3f} |")
     print(f"\nload average at end {os.getloadavg()[0]:.2f}; times are the best of {args.rounds} rounds "
           "(torchmetrics baseline: one round)")
 

@@ -1,8 +1,10 @@
 """Per-image PSNR and SSIM on (H, W, 3) float32 images in [0, 1], with optional masks.
 
-Both are computed with numpy/OpenCV (separable Gaussian) because torchmetrics' SSIM costs
-0.38 s at 1008x756 on 2 cores against ~0.04 s here; tests check that the numbers equal
-torchmetrics' (1e-6) and scikit-image's (1e-4), so each metric stays what its name says.
+Both are computed with OpenCV (separable Gaussian filters, ``cv2.norm``) and fused numba
+kernels because torchmetrics' SSIM costs ~0.4 s at 1008x756 on 2 cores (see the README's
+benchmarks); tests check that the numbers equal torchmetrics' (1e-6, against its float64
+result) and scikit-image's, so each metric stays what its name says. ``ssim_map`` is the
+plain numpy version of the same map.
 
 SSIM ``mode``:
 - ``"torchmetrics"`` (default): torchmetrics 1.9 ``structural_similarity_index_measure(data_range=1)``:
@@ -16,6 +18,7 @@ SSIM ``mode``:
 from __future__ import annotations
 
 import math
+import threading
 from typing import Literal
 
 import numpy as np
@@ -46,18 +49,36 @@ def psnr(pred: np.ndarray, gt: np.ndarray, *, data_range: float = 1.0, mask: np.
     channels (torchmetrics' ``peak_signal_noise_ratio(data_range=...)``), or with an (H, W) bool
     ``mask`` over the masked pixels only (DyCheck's masked mean of squared error).
     An empty mask gives NaN; identical images give +inf."""
+    import cv2
+
     _check_pair(pred, gt)
     m = _as_mask(mask, pred.shape)
-    diff = np.asarray(pred, np.float64) - np.asarray(gt, np.float64)
-    sq = np.einsum("hwc,hwc->hw", diff, diff)
+    a = np.ascontiguousarray(pred, np.float32)
+    b = np.ascontiguousarray(gt, np.float32)
+    channels = a.shape[2] if a.ndim == 3 else 1
     if m is None:
-        mse = sq.sum() / diff.size
+        n = a.size
+        sse = cv2.norm(a, b, cv2.NORM_L2SQR)  # accumulated in double
     else:
-        n = int(m.sum())
+        n = int(m.sum()) * channels
         if n == 0:
             return float("nan")
-        mse = sq[m].sum() / (n * diff.shape[2])
+        sse = cv2.norm(a, b, cv2.NORM_L2SQR, mask=m.astype(np.uint8))
+    mse = sse / n
     return float("inf") if mse == 0 else float(10.0 * math.log10(data_range ** 2 / mse))
+
+
+_LOCAL = threading.local()
+
+
+def _workspace(shape: tuple[int, ...], n: int) -> list[np.ndarray]:
+    """``n`` float32 arrays of ``shape``, reused between calls of one thread (allocating and
+    first-touching 8 fresh 9 MB arrays per 1008x756 image costs as much as a filter pass)."""
+    cache = getattr(_LOCAL, "cache", None)
+    if cache is None or cache[0] != (shape, n):
+        cache = ((shape, n), [np.empty(shape, np.float32) for _ in range(n)])
+        _LOCAL.cache = cache
+    return cache[1]
 
 
 def _gauss(x: np.ndarray, kernel: np.ndarray, border: int) -> np.ndarray:
@@ -106,19 +127,41 @@ def ssim_map(pred: np.ndarray, gt: np.ndarray, *, data_range: float = 1.0, mode:
 
 def ssim(pred: np.ndarray, gt: np.ndarray, *, data_range: float = 1.0, mode: SSIMMode = "torchmetrics",
          mask: np.ndarray | None = None) -> float:
-    """Structural similarity of two (H, W, 3) images (mean of the SSIM map, see ``mode``).
-    With an (H, W) bool ``mask``: ``masked_ssim`` (DyCheck's partial-convolution SSIM)."""
+    """Structural similarity of two (H, W, 3) images: the mean of ``ssim_map`` (see ``mode``),
+    computed by fused kernels. With an (H, W) bool ``mask``: ``masked_ssim`` (DyCheck)."""
+    import cv2
+
+    from plantbench.metrics import _ssim_kernels as K
+
     if mask is not None:
         return masked_ssim(pred, gt, mask, data_range=data_range)
-    return float(ssim_map(pred, gt, data_range=data_range, mode=mode).mean(dtype=np.float64))
+    _check_pair(pred, gt)
+    if mode not in SSIM_MODES:
+        raise ValueError(f"SSIM mode {mode!r} is not one of {SSIM_MODES}")
+    a = np.ascontiguousarray(pred, np.float32)
+    b = np.ascontiguousarray(gt, np.float32)
+    if a.ndim == 2:
+        a, b = a[..., None], b[..., None]
+    buf = _workspace(a.shape, 8)  # a*a, b*b, a*b and the five filtered maps
+    aa, bb, ab = buf[0], buf[1], buf[2]
+    K.products(a, b, aa, bb, ab)
+    kernel = cv2.getGaussianKernel(_KSIZE, _SIGMA, cv2.CV_32F)
+    border = cv2.BORDER_CONSTANT if mode == "3dgs" else cv2.BORDER_REFLECT_101
+    stats = []
+    for src, dst in zip((a, b, aa, bb, ab), buf[3:], strict=True):
+        cv2.sepFilter2D(src, cv2.CV_32F, kernel, kernel, dst=dst.reshape(src.shape[:2] + src.shape[2:]),
+                        borderType=border)
+        stats.append(dst)
+    crop = (_KSIZE - 1) // 2 if mode == "valid" else 0
+    return float(K.ssim_mean(*stats, (_K1 * data_range) ** 2, (_K2 * data_range) ** 2, mode != "3dgs", crop))
 
 
 def masked_ssim(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, *, data_range: float = 1.0,
                 reduce: Literal["mask", "all"] = "mask") -> float:
     """SSIM restricted to ``mask`` as DyCheck computes it (Liu et al. partial convolution): each
     Gaussian-weighted local mean is taken over the masked pixels of its 11x11 window only,
-    ``sum(g * z * m) * 11 / sum(box * m)`` per separable pass, 'valid' windows; variances
-    clamped at 0, covariance clamped to sqrt(var_a var_b).
+    ``sum(g * z * m) * 11 / sum(m)`` per separable pass (rows, then columns), 'valid'
+    windows; variances clamped at 0, covariance clamped to sqrt(var_a var_b).
 
     ``reduce="mask"`` (default) averages the map over the masked pixels of the valid region.
     ``reduce="all"`` is DyCheck's own mean over every valid window, in which a window without
@@ -127,38 +170,26 @@ def masked_ssim(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, *, data_rang
     """
     import cv2
 
+    from plantbench.metrics import _ssim_kernels as K
+
     _check_pair(pred, gt)
-    m = _as_mask(mask, pred.shape).astype(np.float32)
-    a = np.asarray(pred, np.float32)
-    b = np.asarray(gt, np.float32)
-    g = cv2.getGaussianKernel(_KSIZE, _SIGMA, cv2.CV_64F).ravel()
-    hw = _KSIZE // 2
-
-    def filt(z: np.ndarray) -> np.ndarray:
-        # separable partial convolution, rows then columns; each pass divides by its mask count
-        out = np.asarray(z, np.float64)
-        mm = m.astype(np.float64)
-        passes = (((1, _KSIZE), (slice(None), slice(hw, -hw))), ((_KSIZE, 1), (slice(hw, -hw), slice(None))))
-        for kshape, crop in passes:
-            num = cv2.filter2D(out * mm[..., None], cv2.CV_64F, g.reshape(kshape), borderType=cv2.BORDER_CONSTANT)
-            cnt = cv2.filter2D(mm, cv2.CV_64F, np.ones(kshape), borderType=cv2.BORDER_CONSTANT)
-            num, cnt = num[crop], cnt[crop]
-            nonzero = cnt > 0.5  # counts are whole numbers
-            out = np.where(nonzero[..., None], num * _KSIZE / np.maximum(cnt, 1.0)[..., None], 0.0)
-            mm = nonzero.astype(np.float64)
-        return out
-
-    mu_a, mu_b = filt(a), filt(b)
-    var_a = np.maximum(filt(a * a) - mu_a * mu_a, 0.0)
-    var_b = np.maximum(filt(b * b) - mu_b * mu_b, 0.0)
-    cov = filt(a * b) - mu_a * mu_b
-    cov = np.sign(cov) * np.minimum(np.sqrt(var_a * var_b), np.abs(cov))
-    c1 = (_K1 * data_range) ** 2
-    c2 = (_K2 * data_range) ** 2
-    smap = ((2 * mu_a * mu_b + c1) * (2 * cov + c2)) / ((mu_a ** 2 + mu_b ** 2 + c1) * (var_a + var_b + c2))
-    if reduce == "all":
-        return float(smap.mean())
-    inner = _as_mask(mask, pred.shape)[hw:-hw, hw:-hw]
-    if not inner.any():
-        return float("nan")
-    return float(smap[inner].mean())
+    m = _as_mask(mask, pred.shape)
+    mf = m.astype(np.float32)
+    a = np.ascontiguousarray(pred, np.float32)
+    b = np.ascontiguousarray(gt, np.float32)
+    g = cv2.getGaussianKernel(_KSIZE, _SIGMA, cv2.CV_32F)
+    box = np.ones((_KSIZE, 1), np.float32)
+    one = np.ones((1, 1), np.float32)
+    zero_pad = cv2.BORDER_CONSTANT
+    count_rows = cv2.sepFilter2D(mf, cv2.CV_32F, box, one, borderType=zero_pad)
+    count_cols = cv2.sepFilter2D((count_rows > 0.5).astype(np.float32), cv2.CV_32F, one, box, borderType=zero_pad)
+    z = np.empty((*a.shape[:2], 5 * a.shape[2]), np.float32)
+    K.masked_stack(a, b, mf, z)
+    rows = cv2.sepFilter2D(z, cv2.CV_32F, g, one, borderType=zero_pad).reshape(z.shape)
+    K.scale_by_count(rows, count_rows, _KSIZE)
+    stats = cv2.sepFilter2D(rows, cv2.CV_32F, one, g, borderType=zero_pad).reshape(z.shape)
+    K.scale_by_count(stats, count_cols, _KSIZE)
+    weight = mf if reduce == "mask" else np.zeros((0, 0), np.float32)
+    total, n = K.masked_ssim_mean(np.ascontiguousarray(stats), weight, (_K1 * data_range) ** 2,
+                                  (_K2 * data_range) ** 2, _KSIZE // 2)
+    return float(total / n) if n > 0 else float("nan")
