@@ -112,4 +112,6 @@ def rasterize(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, s
     if proj.means2d.requires_grad:
         proj.means2d.retain_grad()
     color, depth, alpha = composite(proj, colors, opacities, background, width, height)
+    if color.device != means.device:  # the numba backend computes on the CPU
+        color, depth, alpha = color.to(means.device), depth.to(means.device), alpha.to(means.device)
     return RasterOutput(color=color, depth=depth, alpha=alpha, means2d=proj.means2d, radii=proj.radii)

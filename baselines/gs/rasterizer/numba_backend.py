@@ -36,6 +36,7 @@ class _Project(torch.autograd.Function):
         npj.project_forward(*arrs, sh_degree, view, intr, width, height, near, campos,
                             means2d, conics, colors, depths, radii, rect)
         ctx.saved = (arrs, sh_degree, view, intr, width, height, campos, radii)
+        ctx.device = means.device
         out = [torch.from_numpy(a) for a in (means2d, conics, colors, depths, radii, rect)]
         ctx.mark_non_differentiable(out[4], out[5])
         return tuple(out)
@@ -50,7 +51,7 @@ class _Project(torch.autograd.Function):
                          (g_colors, (radii.shape[0], 3)), (g_depths, (radii.shape[0],))):
             gin.append(np.zeros(shape, dtype=dtype) if g is None else _np(g, dtype))
         npj.project_backward(*arrs, sh_degree, view, intr, width, height, campos, radii, *gin, *grads)
-        return (*(torch.from_numpy(g) for g in grads), None, None, None, None, None, None)
+        return (*(torch.from_numpy(g).to(ctx.device) for g in grads), None, None, None, None, None, None)
 
 
 def project_numba(means: Tensor, quats: Tensor, scales: Tensor, sh: Tensor, viewmat: Tensor, K: Tensor,
@@ -58,8 +59,9 @@ def project_numba(means: Tensor, quats: Tensor, scales: Tensor, sh: Tensor, view
     """Numba twin of ``projection.project`` + ``sh.eval_sh``: returns the projection and colours (N, 3)."""
     means2d, conics, colors, depths, radii, rect = _Project.apply(
         means, quats, scales, sh, viewmat.detach(), K.detach(), width, height, sh_degree, near)
-    vis = torch.nonzero(radii > 0).squeeze(1)
-    order = vis[torch.argsort(depths.detach()[vis], stable=True)]
+    r = radii.numpy()
+    vis = np.flatnonzero(r > 0)
+    order = torch.from_numpy(vis[np.argsort(depths.detach().numpy()[vis], kind="stable")])
     return Projected(means2d=means2d, conics=conics, depths=depths, radii=radii, tile_rect=rect, order=order), colors
 
 
@@ -96,6 +98,7 @@ class _Composite(torch.autograd.Function):
         ctx.saved = (width, height, nux, offsets, ids, work, rect_np, m2, con, op, span, feat, bg, centres, consts,
                      rows, t_final, n_contrib)
         ctx.n = means2d.shape[0]
+        ctx.device = means2d.device
         res = torch.from_numpy(out).to(means2d.device)
         return res[..., :3], res[..., 3], res[..., 4]
 
@@ -111,7 +114,7 @@ class _Composite(torch.autograd.Function):
         grad_entries = np.zeros((ids.shape[0], nk.NGRAD), dtype=dtype)
         nk.backward_kernel(width, height, nux, offsets, ids, *work, rect_np, m2, con, op, span, feat, bg, centres,
                            consts, *rows, t_final, n_contrib, grad_out, grad_entries)
-        g = torch.from_numpy(nk.reduce_entries(ids, grad_entries, ctx.n))
+        g = torch.from_numpy(nk.reduce_entries(ids, grad_entries, ctx.n)).to(ctx.device)
         return g[:, 0:2], g[:, 2:5], g[:, 6:9], g[:, 5], g[:, 9], None, None, None, None, None
 
 

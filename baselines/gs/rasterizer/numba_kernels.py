@@ -93,14 +93,14 @@ def assign_tiles(cost, nwork):
     return starts, tiles
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def span_params(conics, opac, visible):
     """Per-Gaussian constants (N, 5) float64 of the alpha >= 1/255 ellipse a dx^2 + 2b dx dy + c dy^2 <= 2 tau:
     tau = log(255 opacity) (<= 0: never reaches 1/255), row half-extent ry, slope b/a, and sa, sb with
     row half-width sqrt(sa - sb dy^2) (tau widened by TAU_MARGIN)."""
     n = conics.shape[0]
     out = np.zeros((n, 5), dtype=np.float64)
-    for g in prange(n):
+    for g in range(n):  # serial on purpose: cheap, and every parallel region costs a barrier
         o = np.float64(opac[g])
         if not visible[g] or o * 255.0 <= 1.0:
             continue
@@ -144,11 +144,11 @@ def _row_range(my, ry, y0, y1):
     return max(y0, _ceil(my - ry - 0.5)), min(y1, _floor(my + ry - 0.5) + 1)
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def entry_rows(offsets, ids, means2d, span, nux, height):
     """Number of pixel rows each list entry visits (E,): the size of its row records."""
     out = np.zeros(ids.shape[0], dtype=np.int64)
-    for t in prange(offsets.shape[0] - 1):
+    for t in range(offsets.shape[0] - 1):
         y0 = (t // nux) * TILE
         y1 = min(y0 + TILE, height)
         for k in range(offsets[t], offsets[t + 1]):
