@@ -447,3 +447,32 @@ def test_real_weights_when_present(key):
     else:
         res = score_views([a, b, a], [b, a, b], metrics=("fid", "kid"), flow="dis-fast")
         assert res.set_metrics["fid_direct"] > 0 and "fid" not in res.skipped
+
+
+def test_score_views_set_metrics_with_a_stand_in_feature_extractor(monkeypatch):
+    """The FID/KID plumbing of score_views (features per set, three FIDs, KID) without the
+    Inception weights: a small module stands in for the extractor."""
+    import torch
+
+    from plantbench.metrics import distribution
+
+    net = TinyFeatures.build()
+
+    class StandIn:
+        def __init__(self, **kwargs):
+            self.num_features = 6
+
+        def __call__(self, batch):
+            with torch.inference_mode():
+                return net(batch).double()
+
+    monkeypatch.setattr(distribution, "InceptionFeatures", StandIn)
+    gts = [textured(64, 64, seed=s) for s in range(8)]
+    preds = [shifted(g, 2.0, 1.0) for g in gts]
+    res = score_views(preds, gts, canonical=gts, metrics=("fid", "kid"), kid_subset_size=4)
+    assert set(res.set_metrics) == {f"{m}_{v}" for m in ("fid", "kid") for v in ("direct", "warped", "canonical")} | {
+        f"kid_{v}_std" for v in ("direct", "warped", "canonical")}
+    expected = distribution.fid(gts, preds, feature=net)
+    assert res.set_metrics["fid_direct"] == pytest.approx(expected, rel=1e-6)
+    assert res.set_metrics["fid_canonical"] == pytest.approx(expected, rel=1e-6)  # canonical renders = gts here
+    assert res.skipped == {} and res.per_view == [{} for _ in gts]

@@ -18,8 +18,8 @@ import numpy as np
 
 from plantbench.errors import UserError
 
-# Measured on a 1008x756 pair, 2 cores (benchmarks/bench_flow.py): DIS-medium is within
-# 0.01 px end-point error of Farneback on smooth warps at a third of its cost.
+# Measured on 1008x756 pairs, 2 cores (benchmarks/bench_flow.py): DIS-medium is within
+# 0.01 px end-point error of Farneback on smooth warps at less than half its cost.
 DEFAULT_BACKEND = "dis-medium"
 
 DIS_PRESETS = {"dis-ultrafast": "ULTRAFAST", "dis-fast": "FAST", "dis-medium": "MEDIUM"}
@@ -30,8 +30,8 @@ def _gray_uint8(image: np.ndarray) -> np.ndarray:
     """(H, W, 3) float RGB in [0, 1] -> (H, W) uint8 luma, as the OpenCV estimators want."""
     import cv2
 
-    u8 = np.clip(np.rint(np.asarray(image, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)
-    return cv2.cvtColor(u8, cv2.COLOR_RGB2GRAY)
+    grey = cv2.cvtColor(np.ascontiguousarray(image, dtype=np.float32), cv2.COLOR_RGB2GRAY)
+    return cv2.convertScaleAbs(grey, alpha=255.0)  # rounds and saturates to [0, 255]
 
 
 @dataclass
