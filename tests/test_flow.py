@@ -161,3 +161,21 @@ def test_flow_colours_follow_the_middlebury_wheel():
     assert r < 0.2 and g > 0.75 and b > 0.9
     assert img[0, 2, 0] > 0.9 and img[0, 2, 1] > 0.8 and img[0, 2, 2] < 0.2
     np.testing.assert_array_equal(img[0, 3], 0.0)
+
+
+def test_upsampled_flow_resolves_small_motion_on_small_images():
+    """F with upsample: a 2.5 px shift of a 96x64 texture, estimated on the 4x enlarged pair,
+    comes back in pixels of the small image."""
+    import cv2
+
+    from plantbench.flow import estimate_flow, make_estimator
+
+    rng = np.random.default_rng(3)
+    base = cv2.resize(rng.uniform(0, 1, (16, 24, 3)).astype(np.float32), (120, 80), interpolation=cv2.INTER_CUBIC)
+    a = np.clip(base[8:72, 12:108], 0, 1)
+    b = np.clip(cv2.warpAffine(base, np.float32([[1, 0, -2.5], [0, 1, 0]]), (120, 80))[8:72, 12:108], 0, 1)
+    est = make_estimator("dis-medium")
+    inner = (slice(12, -12), slice(12, -12))
+    f4 = estimate_flow(est, a, b, upsample=4)
+    np.testing.assert_allclose(np.median(f4[inner][..., 0]), -2.5, atol=0.3)
+    assert abs(np.median(f4[inner][..., 1])) < 0.3

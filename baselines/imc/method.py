@@ -56,6 +56,7 @@ class IMCConfig:
     warm_fraction: float = 0.25
     imc_flow: str = "dis-medium"
     imc_flow_downsample: int = 1
+    imc_flow_upsample: int = 0
     viz_views: int = 3
 
     @classmethod
@@ -68,9 +69,11 @@ class IMCConfig:
             cfg = cls(**ours)
         except TypeError as exc:
             raise UserError(f"bad motion-compensation config {ours} ({exc})", fix="see README, +Ours") from exc
-        if cfg.iterations < 0 or cfg.imc_flow_downsample < 1 or not 0 < cfg.warm_fraction <= 1:
+        if (cfg.iterations < 0 or cfg.imc_flow_downsample < 1 or cfg.imc_flow_upsample < 0
+                or not 0 < cfg.warm_fraction <= 1):
             raise UserError(f"bad motion-compensation config {asdict(cfg)}",
-                            fix="iterations >= 0, imc_flow_downsample >= 1, 0 < warm_fraction <= 1")
+                            fix="iterations >= 0, imc_flow_downsample >= 1, imc_flow_upsample >= 0, "
+                                "0 < warm_fraction <= 1")
         return cfg, inner
 
 
@@ -171,6 +174,7 @@ class MotionCompensation(Method):
             return files
         shutil.rmtree(out, ignore_errors=True)
         estimator = make_estimator(self.cfg.imc_flow)
+        up = self._upsample(scene.cameras[scene.views[0].camera_id].width)
         viz = it_dir / "viz"
         stats = []
         cams = cameras_of(scene)
@@ -182,7 +186,7 @@ class MotionCompensation(Method):
             if pred.shape != original.shape:
                 raise UserError(f"rendering {pred.shape} and image {original.shape} differ in size",
                                 path=originals[rendering.name], fix="render at the training image size")
-            flow = estimate_flow(estimator, pred, original, downsample=self.cfg.imc_flow_downsample)
+            flow = estimate_flow(estimator, pred, original, downsample=self.cfg.imc_flow_downsample, upsample=up)
             warped = warp(original, flow)
             write_image(files[rendering.name], warped)
             mag = (flow ** 2).sum(-1) ** 0.5
@@ -194,8 +198,20 @@ class MotionCompensation(Method):
                 write_image(viz / f"{stem}_flow.png", flow_to_color(flow))
         (it_dir / WARP_MARKER).write_text(json.dumps({"flow": self.cfg.imc_flow,
                                                       "downsample": self.cfg.imc_flow_downsample,
+                                                      "upsample": up,
                                                       "views": stats}, indent=1))
         return files
+
+
+    def _upsample(self, width: int) -> int:
+        if self.cfg.imc_flow_downsample > 1:
+            return 1
+        if self.cfg.imc_flow_upsample:
+            return self.cfg.imc_flow_upsample
+        u = 1
+        while width * u < 512:
+            u *= 2
+        return u
 
 
 def _write_fit(path: Path, fit: FitResult) -> None:
