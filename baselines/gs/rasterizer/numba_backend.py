@@ -14,7 +14,14 @@ from baselines.gs.rasterizer.reference import ALPHA_MAX, ALPHA_MIN, T_MIN
 
 
 def _np(t: Tensor, dtype) -> np.ndarray:
+    """Contiguous numpy view (or converted copy) of a tensor."""
     return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=dtype)
+
+
+def _own(t: Tensor, dtype) -> np.ndarray:
+    """Contiguous numpy copy: arrays kept for the backward pass must not alias parameters that an optimiser
+    may update in place (autograd's version check does not see numpy views)."""
+    return np.array(t.detach().cpu().numpy(), dtype=dtype, order="C", copy=True)
 
 
 class _Project(torch.autograd.Function):
@@ -22,7 +29,7 @@ class _Project(torch.autograd.Function):
     def forward(ctx, means, quats, scales, sh, viewmat, K, width, height, sh_degree, near):
         dtype = np.float64 if means.dtype == torch.float64 else np.float32
         n = means.shape[0]
-        arrs = [_np(t, dtype) for t in (means, quats, scales, sh)]
+        arrs = [_own(t, dtype) for t in (means, quats, scales, sh)]
         view = _np(viewmat, np.float64)
         kk = _np(K, np.float64)
         intr = np.array([kk[0, 0], kk[1, 1], kk[0, 2], kk[1, 2]])
@@ -73,7 +80,7 @@ class _Composite(torch.autograd.Function):
         nty = (height + TILE - 1) // TILE
         m2 = _np(means2d, dtype)
         con = _np(conics, dtype)
-        op = _np(opacities, dtype)
+        op = _own(opacities, dtype)
         feat = np.ascontiguousarray(np.concatenate([_np(colors, dtype), _np(depths, dtype)[:, None]], axis=1))
         bg = _np(background, dtype)
         visible = np.zeros(m2.shape[0], dtype=np.bool_)
