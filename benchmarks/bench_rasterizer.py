@@ -105,17 +105,19 @@ def rasterize_pairs(composite, means, quats, scales, opacities, sh, viewmat, K, 
     return color.reshape(height, width, 3), depth.reshape(height, width), alpha.reshape(height, width), gid.numel()
 
 
-def _timed(fn, repeats: int) -> tuple[float, float, object]:
-    """(first-call seconds, median seconds of the next ``repeats`` calls, last result)."""
+def _timed(fn, repeats: int) -> tuple[float, float, float, object]:
+    """(first-call seconds, median wall seconds and median CPU seconds (all threads) of the next ``repeats``
+    calls, last result)."""
     t = time.perf_counter()
     res = fn()
     first = time.perf_counter() - t
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = fn()
-        times.append(time.perf_counter() - t)
-    return first, statistics.median(times), res
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return first, statistics.median(wall), statistics.median(cpu), res
 
 
 def _max_rel_dev(got, ref) -> float:
@@ -149,11 +151,12 @@ def measure(width: int, height: int, n: int, composite, repeats: int, reference_
         return rasterize_pairs(composite, **scene, viewmat=vm, K=K, width=width, height=height, sh_degree=3,
                                background=bg)
 
-    first_nb, t_nb, r_nb = _timed(lambda: step(ours("numba")), repeats)
-    first_pp, t_pp, r_pp = _timed(lambda: step(pairs), repeats)
-    first_ref, t_ref, r_ref = _timed(lambda: step(ours("torch")), reference_repeats)
-    return (f"{width}x{height}", n, r_pp[4], t_ref, t_pp, t_nb, first_pp, first_nb, _max_rel_dev(r_nb, r_ref),
-            _max_rel_dev(r_pp[:4], r_ref))
+    first_nb, t_nb, c_nb, r_nb = _timed(lambda: step(ours("numba")), repeats)
+    first_pp, t_pp, c_pp, r_pp = _timed(lambda: step(pairs), repeats)
+    _, t_ref, c_ref, r_ref = _timed(lambda: step(ours("torch")), reference_repeats)
+    return {"size": f"{width}x{height}", "n": n, "pairs": r_pp[4], "wall": (t_ref, t_pp, t_nb),
+            "cpu": (c_ref, c_pp, c_nb), "first": (first_pp, first_nb),
+            "dev": (_max_rel_dev(r_nb, r_ref), _max_rel_dev(r_pp[:4], r_ref))}
 
 
 def main() -> None:
@@ -170,22 +173,24 @@ def main() -> None:
     pairs_name = "pairs" if args.no_compile else "pairs+compile"
     rows = []
     for idx in (int(i) for i in args.sizes.split(",")):
-        row = measure(*SIZES[idx], composite, args.repeats, args.reference_repeats)
-        rows.append(row)
-        size, n, _, t_ref, t_pp, t_nb, first_pp, first_nb, err_nb, err_pp = row
-        print(f"{size}/{n}: reference {t_ref:.3f}s  {pairs_name} {t_pp:.4f}s  numba {t_nb:.4f}s  "
-              f"(first calls: {pairs_name} {first_pp:.1f}s, numba {first_nb:.2f}s; max rel. deviation from the "
-              f"reference: numba {err_nb:.1e}, {pairs_name} {err_pp:.1e})", flush=True)
+        r = measure(*SIZES[idx], composite, args.repeats, args.reference_repeats)
+        rows.append(r)
+        (t_ref, t_pp, t_nb), (c_ref, c_pp, c_nb) = r["wall"], r["cpu"]
+        print(f"{r['size']}/{r['n']}: wall (CPU) reference {t_ref:.3f}s ({c_ref:.3f}), {pairs_name} {t_pp:.4f}s "
+              f"({c_pp:.4f}), numba {t_nb:.4f}s ({c_nb:.4f}); first calls: {pairs_name} {r['first'][0]:.1f}s, "
+              f"numba {r['first'][1]:.2f}s; max rel. deviation from the reference: numba {r['dev'][0]:.1e}, "
+              f"{pairs_name} {r['dev'][1]:.1e}; load average {os.getloadavg()[0]:.1f}", flush=True)
 
-    print(f"\nforward+backward per view, median, {args.threads} threads (torch {torch.__version__}, numba "
-          f"{numba.__version__}; 1-minute load average at the end: {os.getloadavg()[0]:.1f})\n")
+    print(f"\nforward+backward per view, median wall time ({args.threads} threads; CPU seconds of all threads in "
+          f"brackets), torch {torch.__version__}, numba {numba.__version__}\n")
     print(f"| image / Gaussians | pairs | reference (torch) | {pairs_name} | numba | reference / numba "
           f"| {pairs_name} / numba |")
     print("|---|---|---|---|---|---|---|")
-    for size, n, npairs, t_ref, t_pp, t_nb, *_ in rows:
-        print(f"| {size} / {n // 1000}k | {npairs / 1e6:.2f} M | {t_ref:.3f} s | {t_pp * 1e3:.1f} ms | "
-              f"{t_nb * 1e3:.1f} ms | {t_ref / t_nb:.0f}x | {t_pp / t_nb:.1f}x |")
-
+    for r in rows:
+        (t_ref, t_pp, t_nb), (c_ref, c_pp, c_nb) = r["wall"], r["cpu"]
+        print(f"| {r['size']} / {r['n'] // 1000}k | {r['pairs'] / 1e6:.2f} M | {t_ref:.2f} s ({c_ref:.2f}) | "
+              f"{t_pp * 1e3:.0f} ms ({c_pp * 1e3:.0f}) | {t_nb * 1e3:.1f} ms ({c_nb * 1e3:.1f}) | "
+              f"{t_ref / t_nb:.0f}x | {t_pp / t_nb:.1f}x |")
 
 if __name__ == "__main__":
     main()
