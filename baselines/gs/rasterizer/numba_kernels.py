@@ -12,8 +12,9 @@ overlaps. What differs is how little work finds the contributing pairs:
   per-Gaussian constants (widened by a safety margin, so it is a superset) and clipped to the
   Gaussian's tiles. Pixel tests are then almost only contributing pairs, instead of every pixel
   of the tile testing the whole list.
-- Along a row the Gaussian is evaluated by the exact recurrence G(x+1) = G(x) R(x),
-  R(x+1) = R(x) exp(-a), in float64: two ``exp`` per row instead of one per pixel. G is clamped to 1
+- G = exp(power) is evaluated by exact float64 recurrences: along a row G(x+1) = G(x) R(x),
+  R(x+1) = R(x) exp(-a), and from row to row through an anchor that follows the span starts, so
+  ``exp`` runs about once per Gaussian and work unit instead of once per pixel. G is clamped to 1
   against rounding (the reference's "power > 0" skip cannot trigger for the dilated, positive
   definite conic) and rounded to the input dtype before alpha = min(0.99, o G) is formed.
 - The forward pass stores each row's span and (G, R) at its start; the backward pass replays them,
@@ -95,11 +96,12 @@ def assign_tiles(cost, nwork):
 
 @njit(cache=True)
 def span_params(conics, opac, visible):
-    """Per-Gaussian constants (N, 5) float64 of the alpha >= 1/255 ellipse a dx^2 + 2b dx dy + c dy^2 <= 2 tau:
+    """Per-Gaussian constants (N, 10) float64 of the alpha >= 1/255 ellipse a dx^2 + 2b dx dy + c dy^2 <= 2 tau:
     tau = log(255 opacity) (<= 0: never reaches 1/255), row half-extent ry, slope b/a, and sa, sb with
-    row half-width sqrt(sa - sb dy^2) (tau widened by TAU_MARGIN)."""
+    row half-width sqrt(sa - sb dy^2) (tau widened by TAU_MARGIN); then exp(-a), exp(a), exp(-b), exp(b),
+    exp(-c) for the recurrences that evaluate G = exp(power) pixel by pixel."""
     n = conics.shape[0]
-    out = np.zeros((n, 5), dtype=np.float64)
+    out = np.zeros((n, 10), dtype=np.float64)
     for g in range(n):  # serial on purpose: cheap, and every parallel region costs a barrier
         o = np.float64(opac[g])
         if not visible[g] or o * 255.0 <= 1.0:
@@ -117,6 +119,11 @@ def span_params(conics, opac, visible):
         out[g, 2] = b / a
         out[g, 3] = 2.0 * ts / a
         out[g, 4] = det / (a * a)
+        out[g, 5] = math.exp(-a)   # ratios of the row/column recurrences of G (see _forward_tile)
+        out[g, 6] = math.exp(a)
+        out[g, 7] = math.exp(-b)
+        out[g, 8] = math.exp(b)
+        out[g, 9] = math.exp(-c)
     return out
 
 
@@ -200,7 +207,7 @@ def _forward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, op
         ad = np.float64(a)
         bd = np.float64(b)
         cd = np.float64(c)
-        qd = math.exp(-ad)
+        qa, iqa, qb, iqb, qc = span[g, 5], span[g, 6], span[g, 7], span[g, 8], span[g, 9]
         slope = span[g, 2]
         sa = span[g, 3]
         sb = span[g, 4]
@@ -208,9 +215,25 @@ def _forward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, op
         gx1 = min(x1, rect[g, 2] * TILE)
         r0, r1 = _row_range(my, span[g, 1], y0, y1)
         j = row_off[k]
+        # Anchor: G = exp(P) at pixel (ax, py) with its ratios to the right (rx, irx = 1 / rx) and below (ry),
+        # where P(dx, dy) = -(a dx^2 + 2 b dx dy + c dy^2) / 2. Stepping right multiplies G by rx, rx by
+        # exp(-a) and ry by exp(-b); stepping down multiplies G by ry, ry by exp(-c) and rx by exp(-b). The
+        # anchor follows the span starts, so ``exp`` runs only at the first row and where the anchor would
+        # have to travel far (or G became tiny), not twice per row.
+        anchored = False
+        ax = 0
+        ga = 0.0
+        rx = 0.0
+        irx = 0.0
+        ry = 0.0
         for py in range(r0, r1):
             dy = my - centres[py]
             ddy = np.float64(dy)
+            if anchored:
+                ga *= ry
+                rx *= qb
+                irx *= iqb
+                ry *= qc
             hw = math.sqrt(max(sa - sb * ddy * ddy, 0.0)) + PIX_MARGIN
             cx = mx + slope * ddy - 0.5
             q0 = max(gx0, _ceil(cx - hw))
@@ -222,9 +245,29 @@ def _forward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, op
             if q1 == q0:
                 j += 1
                 continue
-            dx0 = np.float64(mx) - (q0 + 0.5)
-            gd = math.exp(-0.5 * (ad * dx0 * dx0 + cd * ddy * ddy) - bd * dx0 * ddy)
-            rd = math.exp(ad * dx0 - 0.5 * ad + bd * ddy)
+            if anchored and abs(q0 - ax) <= 8 and ga > 1e-30:
+                while ax < q0:
+                    ga *= rx
+                    rx *= qa
+                    irx *= iqa
+                    ry *= qb
+                    ax += 1
+                while ax > q0:
+                    rx *= iqa
+                    irx *= qa
+                    ga *= irx
+                    ry *= iqb
+                    ax -= 1
+            else:
+                dx0 = np.float64(mx) - (q0 + 0.5)
+                ga = math.exp(-0.5 * (ad * dx0 * dx0 + cd * ddy * ddy) - bd * dx0 * ddy)
+                rx = math.exp(ad * dx0 - 0.5 * ad + bd * ddy)
+                irx = 1.0 / rx
+                ry = math.exp(cd * ddy - 0.5 * cd + bd * dx0)
+                ax = q0
+                anchored = True
+            gd = ga
+            rd = rx
             rows_g[j, 0] = gd
             rows_g[j, 1] = rd
             j += 1
@@ -233,7 +276,7 @@ def _forward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, op
                 p = row + px
                 gauss = gd
                 gd *= rd
-                rd *= qd
+                rd *= qa
                 tp = trans[p]
                 if tp < zero:
                     continue
@@ -336,7 +379,7 @@ def _backward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, o
         d_f1 = zero
         d_f2 = zero
         d_f3 = zero
-        qd = math.exp(-np.float64(a))
+        qa = span[g, 5]
         r0, r1 = _row_range(my, span[g, 1], y0, y1)
         for py in range(r0, r1):
             j = row_off[k] + py - r0
@@ -352,7 +395,7 @@ def _backward_tile(t, width, height, nux, offsets, ids, rect, means2d, conics, o
                 p = row + px
                 g64 = gd
                 gd *= rd
-                rd *= qd
+                rd *= qa
                 if kk >= last[p]:
                     continue
                 dx = mx - centres[px]
