@@ -112,7 +112,8 @@ def test_render_of_new_cameras_builds_a_dataset_of_them(setup):
     _, script, scene, out = setup
     m = ExternalMethod(_config(script))
     m.fit(scene, out)
-    novel = CameraSpec("novel view.png", Camera.pinhole(20.0, 20.0, 10.0, 8.0, 20, 16), Pose.look_at([0, 3, 1], [0, 0, 0]))
+    cam = Camera.pinhole(20.0, 20.0, 10.0, 8.0, 20, 16)
+    novel = CameraSpec("novel view.png", cam, Pose.look_at([0, 3, 1], [0, 0, 0]))
     (r,) = list(m.render(out, [novel]))
     assert r.color.shape == (16, 20, 3) and float(r.color.max()) == 0.0  # the black placeholder came back
     assert (out / "render_input" / "images" / "novel view.png").is_file()
@@ -163,7 +164,8 @@ def test_cold_restart_only_and_steps_need_a_placeholder(setup):
 
 
 def test_placeholders_substitute_per_argument():
-    args = commands.argv("run --in ${dataset_path}/images -m=${model_path}", {"dataset_path": "/a b;c", "model_path": "x"})
+    values = {"dataset_path": "/a b;c", "model_path": "x"}
+    args = commands.argv("run --in ${dataset_path}/images -m=${model_path}", values)
     assert args == ["run", "--in", "/a b;c/images", "-m=x"]
     with pytest.raises(UserError, match=r"uses \$\{repo\}, which has no value"):
         commands.argv("python ${repo}/train.py", {"repo": None, "dataset_path": "d"})
