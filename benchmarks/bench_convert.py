@@ -23,7 +23,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from colmap_scenes import make_scene  # noqa: E402
-
 from plantbench.data.convert import ConvertOptions, convert_scene  # noqa: E402
 
 
