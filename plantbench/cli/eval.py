@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
+from plantbench.cli.bench import _settings
 from plantbench.errors import UserError
 
 _METRICS = ("psnr", "ssim", "lpips", "fid")
@@ -35,20 +34,6 @@ class _Many(click.Option):
                     process(v, state)
 
             opt.process = greedy
-
-
-def _settings(pairs: tuple[str, ...]) -> dict:
-    """``k=v`` strings -> dict; values read as JSON where they parse (1, 0.5, true, [0,0,0]), else text."""
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip():
-            raise UserError(f"bad --set {pair!r}", fix="write --set key=value")
-        try:
-            out[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key.strip()] = value
-    return out
 
 
 def _command_of(ctx: click.Context) -> list[str]:
