@@ -36,7 +36,7 @@ class DensityStats:
     def add(self, means2d_grad: Tensor, radii: Tensor, width: int, height: int) -> None:
         """Accumulate one view: means2d_grad (N, 2) dL/d(pixel), radii (N,) int (0 = not visible)."""
         vis = radii > 0
-        g = means2d_grad[vis] * torch.tensor([width / 2.0, height / 2.0])
+        g = means2d_grad[vis] * torch.tensor([width / 2.0, height / 2.0], device=means2d_grad.device)
         self.grad_sum[vis] += g.norm(dim=-1)
         self.count[vis] += 1
         self.max_radius[vis] = torch.maximum(self.max_radius[vis], radii[vis].float())
