@@ -68,12 +68,9 @@ def _write_sparse(scene: Scene, dest: Path) -> None:
 
 def training_dataset(scene: Scene, dest: Path, images: Mapping[str, Path] | None = None) -> Path:
     """Build ``dest/images`` and ``dest/sparse/0`` for training (``dest`` is replaced)."""
-    images = {str(k): Path(v) for k, v in (images or {}).items()}
-    names = {v.name for v in scene.views}
-    unknown = sorted(set(images) - names)
-    if unknown:
-        raise UserError(f"replacement image for unknown view {unknown[0]!r} ({len(unknown)} unknown)",
-                        path=images[unknown[0]], fix="key the replacement images by the scene's view names")
+    from plantbench.bench.method import replacement_images
+
+    images = replacement_images(scene, images)
     if dest.exists():
         shutil.rmtree(dest)
     _write_sparse(scene, dest / "sparse" / "0")

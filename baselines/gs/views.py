@@ -45,14 +45,10 @@ def spec_view(spec: CameraSpec) -> TrainView:
 
 def load_views(scene: Scene, images: Mapping[str, Path] | None = None) -> list[TrainView]:
     """The scene's views with their images; ``images`` replaces some by name (same size)."""
+    from plantbench.bench.method import replacement_images
     from plantbench.core.image import read_image
 
-    images = {str(k): Path(v) for k, v in (images or {}).items()}
-    names = {v.name for v in scene.views}
-    unknown = sorted(set(images) - names)
-    if unknown:
-        raise UserError(f"replacement image for unknown view {unknown[0]!r} ({len(unknown)} unknown)",
-                        path=images[unknown[0]], fix="key the replacement images by the scene's view names")
+    images = replacement_images(scene, images)
     sparse = scene.root / "sparse"
     out = []
     for v in scene.views:

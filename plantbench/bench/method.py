@@ -118,3 +118,15 @@ def hardware() -> dict:
     except ImportError:
         pass
     return info
+
+
+def replacement_images(scene: Scene, images: Mapping[str, Path] | None) -> dict[str, Path]:
+    """Check ``fit``'s ``images`` argument: keys must be view names of ``scene`` -> {name: Path}."""
+    from plantbench.errors import UserError
+
+    images = {str(k): Path(v) for k, v in (images or {}).items()}
+    unknown = sorted(set(images) - {v.name for v in scene.views})
+    if unknown:
+        raise UserError(f"replacement image for unknown view {unknown[0]!r} ({len(unknown)} unknown)",
+                        path=images[unknown[0]], fix="key the replacement images by the scene's view names")
+    return images
