@@ -1,7 +1,9 @@
 """GS vs GS+Ours-M on synthetic scenes, cold restart vs warm start (issue: +Ours experiments).
 
-For each scene: one warm-start run and one cold-restart run of the +Ours loop (iteration 0 of
-both is plain GS, the same fit), scored per iteration against the canonical ground truth and
+For each scene: one warm-start run and one cold-restart run of the +Ours loop. Iteration 0 of
+both is plain GS with the same config and seed, so the cold run starts from a copy of the warm
+run's iteration 0 (its fit.json keeps the steps and seconds it cost; ``--no-share-first`` fits
+it again). Both are scored per iteration against the canonical ground truth and
 with the paper's flow-warped metrics. Prints, per scene and on average, the canonical gain of
 the loop and the GS steps and wall time each schedule needs to reach 90% of the cold-restart
 gain (canonical LPIPS where its weights are present, else canonical PSNR).
@@ -15,12 +17,32 @@ Records go to OUT/records (readable by `plantbench report OUT/records`).
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import sys
 from pathlib import Path
 
-from plantbench.bench.records import read_records
+from plantbench.bench.records import read_records, slug
 from plantbench.bench.runner import EvalOptions, run_eval
+from plantbench.data.layout import load_scene
+
+WARM, COLD = "GS+Ours", "GS+Ours (cold)"
+
+
+def loop_dir(out: Path, label: str, scene_dir: str, seed: int = 0) -> Path:
+    """The +Ours loop folder the eval harness gives (label, scene, seed)."""
+    scene = load_scene(scene_dir)
+    sid = scene.scene_id or Path(scene.root).name
+    return out / "models" / slug(label) / slug(sid) / f"seed{seed}" / "model"
+
+
+def share_first_iteration(out: Path, scenes: list[str]) -> None:
+    """Copy each scene's finished warm iteration 0 into the cold run (where it has none yet)."""
+    for d in scenes:
+        src, dst = loop_dir(out, WARM, d) / "iter_0000", loop_dir(out, COLD, d) / "iter_0000"
+        if (src / "fit.json").is_file() and not dst.exists():
+            shutil.copytree(src, dst.with_name(dst.name + ".tmp"), dirs_exist_ok=True)
+            dst.with_name(dst.name + ".tmp").rename(dst)
 
 
 def curve(records: list[dict], key: str) -> list[tuple[int, float, int, float]]:
@@ -59,15 +81,18 @@ def main() -> None:
     ap.add_argument("--warm-fraction", type=float, default=0.25)
     ap.add_argument("--flow", default="dis-medium")
     ap.add_argument("--metrics", nargs="+", default=["psnr", "ssim", "lpips"])
+    ap.add_argument("--no-share-first", action="store_true", help="fit iteration 0 of the cold run again")
     args = ap.parse_args()
     out = Path(args.out)
     opts = EvalOptions(metrics=tuple(args.metrics), flow=args.flow, steps=args.steps)
     base = {"preset": args.preset, "iterations": args.iterations, "imc_flow": args.flow}
     warm = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": True,
                                                         "warm_fraction": args.warm_fraction},
-                    label="GS+Ours", options=opts)
+                    label=WARM, options=opts)
+    if not args.no_share_first:
+        share_first_iteration(out, args.scenes)
     cold = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": False},
-                    label="GS+Ours (cold)", options=opts)
+                    label=COLD, options=opts)
     for s in (warm, cold):
         for job, err in s.failed:
             print(f"FAILED {job.label} {job.scene_dir}: {err.splitlines()[0]}", file=sys.stderr)
@@ -86,7 +111,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     ratios_steps, ratios_time = [], []
     for sid, labels in sorted(by_scene.items()):
-        c, w = curve(labels.get("GS+Ours (cold)", []), key), curve(labels.get("GS+Ours", []), key)
+        c, w = curve(labels.get(COLD, []), key), curve(labels.get(WARM, []), key)
         if not c or not w or c[0][1] is None:
             continue
         v0, vc, vw = c[0][1], c[-1][1], w[-1][1]
@@ -95,7 +120,7 @@ def main() -> None:
         useful = (gain > 0) if higher else (gain < 0)
         tc = cost_to_target(c, target, higher) if useful else None
         tw = cost_to_target(w, target, higher) if useful else None
-        wp = curve(labels["GS+Ours"], "psnr_warped")
+        wp = curve(labels[WARM], "psnr_warped")
 
         if tc and tw:
             ratios_steps.append(tw[1] / tc[1])

@@ -52,7 +52,7 @@ def test_presets_and_budget_scaling():
     assert (cfg.densify_from, cfg.densify_until, cfg.densify_interval, cfg.opacity_reset_interval,
             cfg.sh_interval) == (50, 1500, 10, 300, 100)
     cfg = make_config({"preset": "tiny", "densify_interval": "7", "background": "[1,1,1]", "random_background": "true"})
-    assert (cfg.steps, cfg.densify_interval, cfg.background, cfg.random_background) == (500, 7, (1.0, 1.0, 1.0), True)
+    assert (cfg.steps, cfg.densify_interval, cfg.background, cfg.random_background) == (1000, 7, (1.0, 1.0, 1.0), True)
     with pytest.raises(UserError, match="unknown GS setting"):
         make_config({"preset": "tiny", "densify_intervall": 3})
     with pytest.raises(UserError, match="unknown GS preset 'huge'; use one of paper, small, tiny"):
@@ -268,7 +268,8 @@ def test_fit_removes_floaters_in_front_of_cameras(tmp_path):
 
 # -- a synthetic plant scene (plantbench synth) ----------------------------------------------------
 def test_fit_on_a_synthetic_plant_scene_at_wind_0(tmp_path):
-    """16 views at 64x48 of a sugar beet on textured soil (64 spp), wind 0, tiny preset."""
+    """16 views at 64x48 of a sugar beet on textured soil (64 spp), wind 0, the tiny preset's own
+    1 000 steps: the training views reach > 28 dB (29.0 dB measured), canonical novel views > 21 dB."""
     from plantbench.synth.groundtruth import load_ground_truth
 
     scene_dir = tmp_path / "beet"
@@ -283,4 +284,5 @@ def test_fit_on_a_synthetic_plant_scene_at_wind_0(tmp_path):
     novel = [_psnr(r.color, gt.novel_images[r.name]) for r in method.render(fit.model_dir, cameras_of(gt.novel))]
     print(f"\nsynthetic beet, {fit.steps} steps, {fit.stats['gaussians']} Gaussians: training-view PSNR "
           f"{np.mean(train):.2f} dB, canonical novel-view PSNR {np.mean(novel):.2f} dB")
-    assert np.mean(train) > 22.0 and np.mean(novel) > 18.0
+    assert fit.steps == 1000
+    assert np.mean(train) > 28.0 and np.mean(novel) > 21.0

@@ -84,6 +84,21 @@ def test_loop_writes_one_record_per_iteration_and_named_like_the_paper(scene_dir
     assert fit["stats"]["warm_start"] is True
 
 
+def test_a_moved_run_folder_resumes_from_its_iterations(scene_dir, tmp_path):
+    """Iteration markers name their model folder relatively: a moved run re-scores without refitting."""
+    BlurMethod.calls, BlurMethod.fail_on_call = 0, None
+    _run(scene_dir, tmp_path / "a", iterations=2)
+    marker = next((tmp_path / "a" / "models").rglob("iter_0001/fit.json"))
+    assert json.loads(marker.read_text())["model_dir"] == "model"
+    (tmp_path / "a").rename(tmp_path / "b")
+    record = next(p for p in (tmp_path / "b" / "records").rglob("*.json") if "iter0002" in p.name)
+    record.unlink()
+    calls = BlurMethod.calls
+    summary = _run(scene_dir, tmp_path / "b", iterations=2)
+    assert not summary.failed, summary.failed
+    assert BlurMethod.calls == calls and len(summary.written) == 1 and record.is_file()
+
+
 @pytest.mark.parametrize("where", ["between iterations", "inside a fit", "inside the warping"])
 def test_resume_after_a_kill_gives_the_same_metrics(scene_dir, tmp_path, monkeypatch, where):
     BlurMethod.calls, BlurMethod.fail_on_call = 0, None

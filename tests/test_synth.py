@@ -414,3 +414,14 @@ def test_cli_bad_input_exits_2(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip() == "error: --wind: unknown wind level 'gale'; use a number >= 0 or one of none, low, high"
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_only_names_scenes_of_the_suite(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "plantbench", "synth", "--suite", "small", str(tmp_path / "x"),
+                        "--only", "bean-none,beet-high"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert r.returncode == 2
+    assert "no scene beet-high in suite small" in r.stderr and "choose from bean-none, bean-low" in r.stderr
+    assert not (tmp_path / "x").exists()
+    r = subprocess.run([sys.executable, "-m", "plantbench", "synth", str(tmp_path / "x"), "--only", "bean-none"],
+                       capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert r.returncode == 2 and "--only selects scenes of a --suite" in r.stderr

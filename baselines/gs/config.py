@@ -7,7 +7,7 @@ Presets (``PRESETS``) fix a step budget and a schedule for it:
 - ``small``: 3 000 steps for CPU runs of ``small``-sized scenes (256x192, ~100 views):
   densify every 50 from 100 to 1 500, opacity reset at 1 000, SH +1 every 250, at most
   50 000 Gaussians.
-- ``tiny``: 500 steps for tests and the demo: densify every 20 from 50 to 250, no opacity
+- ``tiny``: 1 000 steps for tests and the demo: densify every 20 from 50 to 500, no opacity
   reset, SH +1 every 100, at most 10 000 Gaussians.
 
 A step budget other than the preset's own (``--steps N``) rescales every schedule field
@@ -106,9 +106,9 @@ PRESETS: dict[str, GSConfig] = {
                       densify_until=15_000, densify_interval=100, opacity_reset_interval=3000,
                       max_gaussians=0, checkpoint_every=1000),
     "small": GSConfig(preset="small"),
-    "tiny": GSConfig(preset="tiny", steps=500, sh_interval=100, densify_from=50, densify_until=250,
+    "tiny": GSConfig(preset="tiny", steps=1000, sh_interval=100, densify_from=50, densify_until=500,
                      densify_interval=20, opacity_reset_interval=0, max_gaussians=10_000,
-                     checkpoint_every=100),
+                     checkpoint_every=200),
 }
 
 

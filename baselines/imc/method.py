@@ -215,9 +215,14 @@ class MotionCompensation(Method):
 
 
 def _write_fit(path: Path, fit: FitResult) -> None:
+    """The iteration's marker; its model folder is stored relative to the marker's folder when
+    inside it, so a run folder can be moved or an iteration copied into another run."""
     from plantbench.bench.records import jsonable, write_json_atomic
 
-    write_json_atomic(path, jsonable({"model_dir": str(fit.model_dir), "steps": fit.steps,
+    model_dir = Path(fit.model_dir)
+    if model_dir.is_relative_to(path.parent):
+        model_dir = model_dir.relative_to(path.parent)
+    write_json_atomic(path, jsonable({"model_dir": str(model_dir), "steps": fit.steps,
                                       "seconds": fit.seconds, "stats": fit.stats}))
 
 

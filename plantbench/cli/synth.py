@@ -51,9 +51,10 @@ def _int_list(value: str | None) -> list[int] | None:
 @click.option("--variant", type=click.Choice(["auto", "llvm_ad_rgb", "scalar_rgb"]),
               help="Mitsuba variant (auto: probe LLVM in a subprocess, else scalar_rgb).")
 @click.option("--name", help="Scene name written into the card (single scene).")
+@click.option("--only", help="Comma-separated scene names of the suite to render (default: all).")
 def synth(out, suite, config_file, list_suites, crop, growth, wind, seed, size, views_per_circle, novel_views, spp,
           points, marker_layout, marker_size, moving_leaves, moving_views, downwash, jitter_pos, jitter_rot,
-          variant, name) -> None:
+          variant, name, only) -> None:
     import sys
     import tomllib
     from pathlib import Path
@@ -69,6 +70,8 @@ def synth(out, suite, config_file, list_suites, crop, growth, wind, seed, size, 
         return
     if out is None:
         raise click.UsageError("missing argument OUT")
+    if only and not suite:
+        raise click.UsageError("--only selects scenes of a --suite")
     if suite and config_file:
         raise click.UsageError("give --suite or --config, not both")
     over: dict = {}
@@ -108,7 +111,17 @@ def synth(out, suite, config_file, list_suites, crop, growth, wind, seed, size, 
     if suite:
         if name:
             raise click.UsageError("--name applies to single scenes, not suites")
-        results = render_suite(load_suite(suite, over), out, progress=progress, command=command)
+        chosen = load_suite(suite, over)
+        if only:
+            import dataclasses
+
+            names = [n.strip() for n in only.split(",") if n.strip()]
+            unknown = [n for n in names if n not in {c.name for c in chosen.scenes}]
+            if unknown:
+                raise UserError(f"no scene {', '.join(unknown)} in suite {chosen.name}", path=chosen.path,
+                                fix=f"choose from {', '.join(c.name for c in chosen.scenes)}")
+            chosen = dataclasses.replace(chosen, scenes=tuple(c for c in chosen.scenes if c.name in names))
+        results = render_suite(chosen, out, progress=progress, command=command)
     else:
         base = SceneConfig()
         if config_file:
