@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from textures import textured
 
 from plantbench.errors import UserError
 from plantbench.flow import (
@@ -20,16 +21,6 @@ from plantbench.flow import (
     valid_mask,
     warp,
 )
-
-
-def textured(h: int, w: int, seed: int = 0) -> np.ndarray:
-    """(h, w, 3) float32 in [0, 1]: noise summed over several scales (texture at every size)."""
-    rng = np.random.default_rng(seed)
-    img = np.zeros((h, w, 3), np.float32)
-    for s in (2, 4, 8, 16, 32):
-        noise = rng.random((h // s + 2, w // s + 2, 3)).astype(np.float32)
-        img += cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC)[:h, :w] / 5
-    return np.clip(img, 0, 1)
 
 
 def smooth_flow(h: int, w: int) -> np.ndarray:

@@ -8,22 +8,13 @@ import json
 import cv2
 import numpy as np
 import pytest
+from textures import textured
 
 from plantbench.errors import UserError
 from plantbench.flow import DEFAULT_BACKEND, make_estimator
 from plantbench.metrics import geometry_score, masked_ssim, psnr, score_views, ssim
 from plantbench.metrics import weights as W
 from plantbench.metrics.warped import warp_prediction
-
-
-def textured(h: int, w: int, seed: int = 0) -> np.ndarray:
-    """(h, w, 3) float32 in [0, 1]: noise summed over several scales (texture at every size)."""
-    rng = np.random.default_rng(seed)
-    img = np.zeros((h, w, 3), np.float32)
-    for s in (2, 4, 8, 16, 32):
-        noise = rng.random((h // s + 2, w // s + 2, 3)).astype(np.float32)
-        img += cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC)[:h, :w] / 5
-    return np.clip(img, 0, 1)
 
 
 def noisy_pair(h=64, w=80, seed=0, sigma=0.1):
@@ -224,7 +215,8 @@ def test_missing_weights_are_skipped_with_the_reason(tmp_path, monkeypatch):
     gt = textured(64, 64)
     res = score_views([gt, gt], [gt, gt], metrics=("psnr", "lpips", "fid", "kid"), flow="raft-large")
     folder = tmp_path / "hub" / "checkpoints"
-    assert str(folder / "alexnet-owt-7be5be79.pth") in res.skipped["lpips"]
+    assert "missing weights for LPIPS (alex backbone, default): alexnet-owt-7be5be79.pth" in res.skipped["lpips"]
+    assert all(str(tmp_path) not in reason for reason in res.skipped.values())  # records name no local folder
     assert "https://download.pytorch.org/models/alexnet-owt-7be5be79.pth" in res.skipped["lpips"]
     assert "weights-inception-2015-12-05-6726825d.pth" in res.skipped["fid"]
     assert "torch-fidelity/releases/download/v0.2.0" in res.skipped["kid"]

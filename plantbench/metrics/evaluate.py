@@ -118,7 +118,7 @@ def score_views(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], *,
         try:
             estimator = make_estimator(flow, weights_dir=weights_dir)
         except MissingWeightsError as err:
-            result.skipped["flow"] = f"warped metrics skipped: {err}"
+            result.skipped["flow"] = f"warped metrics skipped: {err.reason}"
     if estimator is not None:
         result.flow = {**estimator.describe(), "downsample": int(flow_downsample),
                        "direction": "gt->pred; prediction warped onto the ground truth",
@@ -133,7 +133,7 @@ def score_views(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], *,
             lpips_model = _cached(("lpips", lpips_net, str(weights_dir), device),
                                   lambda: LPIPS(lpips_net, weights_dir=weights_dir, device=device))
         except MissingWeightsError as err:
-            result.skipped["lpips"] = str(err)
+            result.skipped["lpips"] = err.reason
     feature = None
     set_wanted = [m for m in SET_METRICS if m in wanted]
     if set_wanted and n < 2:
@@ -148,7 +148,7 @@ def score_views(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], *,
                               lambda: InceptionFeatures(weights_dir=weights_dir, device=device))
         except MissingWeightsError as err:
             for m in set_wanted:
-                result.skipped[m] = str(err)
+                result.skipped[m] = err.reason
             set_wanted = []
     feats: dict[str, list] = {"gt": [], "direct": [], "warped": [], "canonical": []}
 

@@ -62,12 +62,21 @@ class MissingWeightsError(UserError):
 
     def __init__(self, entry: WeightFile, path: Path, problem: str | None = None):
         self.entry = entry
+        self.problem = problem or f"missing weights for {entry.used_by}"
         super().__init__(
             problem or f"missing weights for {entry.used_by}",
             path=path,
             fix=f"download {entry.url} into {path.parent} (or run `plantbench weights --download "
                 f"--only {entry.key}`, or pass --weights-dir)",
         )
+
+
+    @property
+    def reason(self) -> str:
+        """One line for run records: names the file and its URL, not this machine's folder."""
+        return (f"{self.problem}: {self.entry.filename} (from {self.entry.url}) is not usable in the weights "
+                f"folder; `plantbench weights` shows the folder, `plantbench weights --download --only "
+                f"{self.entry.key}` fetches it")
 
 
 def torch_hub_checkpoints() -> Path:
