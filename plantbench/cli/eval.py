@@ -12,28 +12,36 @@ _MODES = ("warped", "warped_masked", "direct", "canonical")
 
 
 class _Many(click.Option):
-    """An option that takes one or more values after it (``--seeds 0 1 2``), and may repeat."""
+    """An option that takes one or more values after it (``--seeds 0 1 2``), and may repeat;
+    ``_GreedyCommand`` spreads the values before click parses them."""
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("multiple", True)
         super().__init__(*args, **kwargs)
 
-    def add_to_parser(self, parser, ctx) -> None:
-        super().add_to_parser(parser, ctx)
-        for name in self.opts:
-            opt = parser._long_opt.get(name) or parser._short_opt.get(name)
-            if opt is None:
-                continue
-            process = opt.process
 
-            def greedy(value, state, process=process):
-                values = [value]
-                while state.rargs and not state.rargs[0].startswith("-"):
-                    values.append(state.rargs.pop(0))
-                for v in values:
-                    process(v, state)
+class _GreedyCommand(click.Command):
+    """A command whose ``_Many`` options take every value up to the next ``-...`` argument:
+    ``--seeds 0 1 2`` is read as ``--seeds 0 --seeds 1 --seeds 2`` (public click API only)."""
 
-            opt.process = greedy
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        greedy = {o for p in self.params if isinstance(p, _Many) for o in p.opts}
+        out: list[str] = []
+        i = 0
+        while i < len(args):
+            arg = args[i]
+            out.append(arg)
+            i += 1
+            if arg == "--":
+                out += args[i:]
+                break
+            if arg in greedy and i < len(args):
+                out.append(args[i])
+                i += 1
+                while i < len(args) and not args[i].startswith("-"):
+                    out += [arg, args[i]]
+                    i += 1
+        return super().parse_args(ctx, out)
 
 
 def _command_of(ctx: click.Context) -> list[str]:
@@ -61,7 +69,7 @@ def _split_csv(values: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(v.strip().lower() for item in values for v in item.split(",") if v.strip())
 
 
-@click.command("eval")
+@click.command("eval", cls=_GreedyCommand)
 @click.argument("method")
 @click.option("--scenes", cls=_Many, required=True, metavar="PATH...",
               help="Scene folders or data roots (every scene under a root).")
