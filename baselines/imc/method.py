@@ -206,12 +206,16 @@ class MotionCompensation(Method):
     def _upsample(self, width: int) -> int:
         if self.cfg.imc_flow_downsample > 1:
             return 1
-        if self.cfg.imc_flow_upsample:
-            return self.cfg.imc_flow_upsample
-        u = 1
-        while width * u < 512:
-            u *= 2
-        return u
+        return self.cfg.imc_flow_upsample or auto_upsample(width)
+
+
+def auto_upsample(width: int, target: int = 512) -> int:
+    """The power of two that enlarges an image ``width`` px wide to at least ``target`` px
+    before DIS/Farneback (they resolve motions of a few pixels poorly on small images)."""
+    u = 1
+    while width * u < target:
+        u *= 2
+    return u
 
 
 def _write_fit(path: Path, fit: FitResult) -> None:
