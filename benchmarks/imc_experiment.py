@@ -82,17 +82,19 @@ def main() -> None:
     ap.add_argument("--flow", default="dis-medium")
     ap.add_argument("--metrics", nargs="+", default=["psnr", "ssim", "lpips"])
     ap.add_argument("--no-share-first", action="store_true", help="fit iteration 0 of the cold run again")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace records made with another config (finished iterations are re-scored, not refit)")
     args = ap.parse_args()
     out = Path(args.out)
     opts = EvalOptions(metrics=tuple(args.metrics), flow=args.flow, steps=args.steps)
     base = {"preset": args.preset, "iterations": args.iterations, "imc_flow": args.flow}
     warm = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": True,
                                                         "warm_fraction": args.warm_fraction},
-                    label=WARM, options=opts)
+                    label=WARM, options=opts, overwrite=args.overwrite)
     if not args.no_share_first:
         share_first_iteration(out, args.scenes)
     cold = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": False},
-                    label=COLD, options=opts)
+                    label=COLD, options=opts, overwrite=args.overwrite)
     for s in (warm, cold):
         for job, err in s.failed:
             print(f"FAILED {job.label} {job.scene_dir}: {err.splitlines()[0]}", file=sys.stderr)

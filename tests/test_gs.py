@@ -225,6 +225,8 @@ def test_warm_start_and_replacement_images(fitted, tmp_path):
     warm = method.fit(scene, tmp_path / "warm", warm_start=fit.model_dir, steps=60, images=everything_black)
     assert warm.stats["init"] == str(latest_ply(fit.model_dir)[0])
     assert warm.stats["n_init"] == fit.stats["gaussians"] and warm.steps == 60
+    # a warm refit refines the model: no densification, pruning or opacity reset
+    assert warm.stats["cloned"] == warm.stats["split"] == warm.stats["pruned"] == warm.stats["opacity_resets"] == 0
     cams = cameras_of(scene)
     before = np.mean([r.color.mean() for r in method.render(fit.model_dir, cams)])
     after = np.mean([r.color.mean() for r in method.render(warm.model_dir, cams)])

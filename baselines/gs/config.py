@@ -10,6 +10,11 @@ Presets (``PRESETS``) fix a step budget and a schedule for it:
 - ``tiny``: 1 000 steps for tests and the demo: densify every 20 from 50 to 500, no opacity
   reset, SH +1 every 100, at most 10 000 Gaussians.
 
+A warm-started fit (``warm_start``, the +Ours loop's refits) refines by default
+(``warm_refine``): no densification or opacity reset, and the position learning rate runs over
+the second half of its log-linear range. A short refit that replayed the rescaled schedule
+would reset every opacity a third of the way in and re-densify a converged model.
+
 A step budget other than the preset's own (``--steps N``) rescales every schedule field
 (densify_from/until/interval, opacity_reset_interval, sh_interval, checkpoint_every) by
 N / preset steps, rounded, each at least 1 (``GSConfig.with_steps``). The position learning
@@ -70,6 +75,10 @@ class GSConfig:
     # the paper's floater removal (metres, camera frame); 0 disables
     floater_depth: float = 0.30
     floater_radius: float = 0.60
+    # warm start (the +Ours loop's refits): refine the given model instead of replaying the whole
+    # schedule: no densification, no opacity reset, position rate decaying log-linearly from the
+    # value the full schedule has half-way (sqrt(init * final)) to the final one
+    warm_refine: bool = True
     # bookkeeping
     checkpoint_every: int = 500
     final_psnr: bool = True  # render every training view once at the end for stats["train_psnr"]

@@ -4,7 +4,9 @@ One step: pick the next view of a seeded random permutation (a new one every epo
 graphdeco's shuffled camera stack), render it, loss = 0.8 L1 + 0.2 D-SSIM, backward, gather
 densification statistics, Adam step; then at the scheduled steps densify/prune, remove floaters
 near the cameras, reset opacities and raise the SH degree. Step numbers run 1..steps like
-graphdeco's iterations; events fire on ``step % interval == 0``.
+graphdeco's iterations; events fire on ``step % interval == 0``. A warm start with
+``warm_refine`` (default) starts from the given model and skips densification and opacity
+resets (see baselines.gs.config).
 
 Files in ``model_dir``: ``method.json`` (method and config, written first), ``checkpoint.pt``
 (every ``checkpoint_every`` steps: parameters, Adam state, statistics, step, RNG states;
@@ -44,9 +46,12 @@ StepCallback = Callable[[int, dict], None]
 """Called after every completed step (and after its checkpoint) with (step, info)."""
 
 
-def position_lr(step: int, cfg: GSConfig, extent: float) -> float:
-    """graphdeco's log-linear position learning rate at ``step`` of ``cfg.steps``, times extent."""
+def position_lr(step: int, cfg: GSConfig, extent: float, refine: bool = False) -> float:
+    """graphdeco's log-linear position learning rate at ``step`` of ``cfg.steps``, times extent;
+    ``refine`` (a warm refit): the second half of that range over the ``cfg.steps`` steps."""
     t = min(max(step / cfg.steps, 0.0), 1.0)
+    if refine:
+        t = 0.5 + 0.5 * t
     return extent * math.exp(math.log(cfg.lr_position_init) * (1 - t) + math.log(cfg.lr_position_final) * t)
 
 
@@ -199,7 +204,9 @@ def train(scene: Scene, model_dir: str | Path, cfg: GSConfig, *, images: Mapping
     viewmats = torch.stack([v.viewmat for v in views])
     _, extent = scene.center_and_extent()
     extent = max(extent, 1e-6)
+    refine = warm is not None and cfg.warm_refine
     lrs = learning_rates(cfg, extent)
+    lrs["means"] = position_lr(0, cfg, extent, refine)
     ckpt = model_dir / CHECKPOINT
     resumed_from = None
     if ckpt.is_file():
@@ -225,7 +232,7 @@ def train(scene: Scene, model_dir: str | Path, cfg: GSConfig, *, images: Mapping
         while state.step < cfg.steps:
             step = state.step + 1
             g = state.g
-            g.set_lr("means", position_lr(step, cfg, extent))
+            g.set_lr("means", position_lr(step, cfg, extent, refine))
             if cfg.sh_interval > 0 and step % cfg.sh_interval == 0:
                 state.sh_active = min(state.sh_active + 1, cfg.sh_degree)
             view = views[state.next_view(len(views))]
@@ -234,14 +241,15 @@ def train(scene: Scene, model_dir: str | Path, cfg: GSConfig, *, images: Mapping
             loss, _ = photometric_loss(out.color, view.image, cfg.lambda_dssim)
             loss.backward()
             with torch.no_grad():
-                if step < cfg.densify_until and out.means2d.grad is not None:
+                structure = not refine and step < cfg.densify_until  # densify / reset opacities
+                if structure and out.means2d.grad is not None:
                     state.stats.add(out.means2d.grad, out.radii, view.width, view.height)
                 g.optimizer.step()
                 g.optimizer.zero_grad(set_to_none=True)
                 lv = float(loss)
                 ema = state.totals["loss_ema"]
                 state.totals["loss_ema"] = lv if ema is None else 0.4 * lv + 0.6 * ema
-                if step < cfg.densify_until and step > cfg.densify_from and step % cfg.densify_interval == 0:
+                if structure and step > cfg.densify_from and step % cfg.densify_interval == 0:
                     counts = densify_and_prune(
                         g, state.stats, grad_threshold=cfg.densify_grad_threshold, percent_dense=cfg.percent_dense,
                         extent=extent, prune_opacity=cfg.prune_opacity, prune_big=step > prune_big_after,
@@ -252,8 +260,7 @@ def train(scene: Scene, model_dir: str | Path, cfg: GSConfig, *, images: Mapping
                 if step % cfg.densify_interval == 0:
                     mask = near_camera_mask(g.p["means"].detach(), viewmats, cfg.floater_depth, cfg.floater_radius)
                     state.totals["floaters"] += prune_mask(g, mask, state.stats)
-                if (cfg.opacity_reset_interval > 0 and step < cfg.densify_until
-                        and step % cfg.opacity_reset_interval == 0):
+                if structure and cfg.opacity_reset_interval > 0 and step % cfg.opacity_reset_interval == 0:
                     reset_opacity(g, cfg.opacity_reset_value)
                     state.totals["opacity_resets"] += 1
             state.step = step
