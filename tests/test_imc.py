@@ -20,6 +20,7 @@ from plantbench.bench.records import read_records
 from plantbench.bench.runner import EvalOptions, run_eval
 from plantbench.core.image import read_image
 from plantbench.core.scene import Scene
+from plantbench.errors import UserError
 
 OPTS = EvalOptions(metrics=("psnr", "ssim"))
 
@@ -183,3 +184,22 @@ def test_cold_restart_and_external_method_in_the_loop(scene_dir, tmp_path):
         original = read_image(scene_dir / "images" / warped.name)
         assert np.abs(read_image(warped) - original).max() <= 2 / 255
     assert len(list((tmp_path / "out" / "models").rglob("warped/*.png"))) == 2 * 4
+
+
+def test_flow_gates_keep_the_originals_where_the_flow_is_short_or_inconsistent(scene_dir, tmp_path):
+    """imc_min_flow / imc_consistency (beyond the paper): identity where a flow is rejected."""
+    BlurMethod.calls, BlurMethod.fail_on_call = 0, None
+    cls = MotionCompensation.wrap(BlurMethod)
+    cfg = {"iterations": 1, "imc_flow": "dis-fast", "imc_min_flow": 1000.0}
+    assert not run_eval(cls, [scene_dir], tmp_path / "far", config=cfg, options=OPTS).failed
+    it1 = next((tmp_path / "far" / "models").rglob("iter_0001"))
+    info = json.loads((it1 / "warped.json").read_text())
+    assert info["min_flow_px"] == 1000.0 and {v["kept_fraction"] for v in info["views"]} == {0.0}
+    for warped in (it1 / "warped").glob("*.png"):
+        assert np.abs(read_image(warped) - read_image(scene_dir / "images" / warped.name)).max() <= 1 / 255
+    cfg = {"iterations": 1, "imc_flow": "dis-fast", "imc_consistency": True}
+    assert not run_eval(cls, [scene_dir], tmp_path / "fb", config=cfg, options=OPTS).failed
+    info = json.loads(next((tmp_path / "fb" / "models").rglob("iter_0001/warped.json")).read_text())
+    assert info["consistency"] is True and all(0.0 < v["kept_fraction"] <= 1.0 for v in info["views"])
+    with pytest.raises(UserError, match="imc_min_flow >= 0"):
+        cls({"imc_min_flow": -1})

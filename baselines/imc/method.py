@@ -34,6 +34,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import ClassVar
 
+import numpy as np
+
 from plantbench.bench.method import CameraSpec, FitResult, Method, Rendering, cameras_of
 from plantbench.core.scene import Scene
 from plantbench.errors import UserError
@@ -48,7 +50,11 @@ class IMCConfig:
     """iterations: M outer iterations after iteration 0; warm_start: refit from the previous
     model; warm_steps: steps of each warm refit (None: warm_fraction x the first fit's steps);
     imc_flow: flow backend of the loop; imc_flow_downsample: the paper's F downsample factor;
-    viz_views: views whose rendering/warp/flow images are kept per iteration."""
+    imc_flow_upsample: enlarge both images before the flow (0: ``auto_upsample``);
+    imc_min_flow (px) and imc_consistency (beyond the paper, off by default): keep the flow
+    only where it is at least that long / passes the forward-backward check (a second flow,
+    original -> rendering), identity elsewhere; viz_views: views whose rendering/warp/flow
+    images are kept per iteration."""
 
     iterations: int = 3
     warm_start: bool = True
@@ -57,6 +63,8 @@ class IMCConfig:
     imc_flow: str = "dis-medium"
     imc_flow_downsample: int = 1
     imc_flow_upsample: int = 0
+    imc_min_flow: float = 0.0
+    imc_consistency: bool = False
     viz_views: int = 3
 
     @classmethod
@@ -70,10 +78,10 @@ class IMCConfig:
         except TypeError as exc:
             raise UserError(f"bad motion-compensation config {ours} ({exc})", fix="see README, +Ours") from exc
         if (cfg.iterations < 0 or cfg.imc_flow_downsample < 1 or cfg.imc_flow_upsample < 0
-                or not 0 < cfg.warm_fraction <= 1):
+                or not 0 < cfg.warm_fraction <= 1 or cfg.imc_min_flow < 0):
             raise UserError(f"bad motion-compensation config {asdict(cfg)}",
                             fix="iterations >= 0, imc_flow_downsample >= 1, imc_flow_upsample >= 0, "
-                                "0 < warm_fraction <= 1")
+                                "0 < warm_fraction <= 1, imc_min_flow >= 0")
         return cfg, inner
 
 
@@ -166,7 +174,7 @@ class MotionCompensation(Method):
     def _warped_set(self, scene: Scene, prev_model: Path, it_dir: Path, originals: Mapping[str, Path]) -> dict:
         """Render every training view from ``prev_model``, warp each original into its rendering."""
         from plantbench.core.image import read_image, write_image
-        from plantbench.flow import estimate_flow, flow_to_color, make_estimator, warp
+        from plantbench.flow import consistency_mask, estimate_flow, flow_to_color, make_estimator, warp
 
         out = it_dir / "warped"
         files = {v.name: out / (Path(v.name).with_suffix(".png")) for v in scene.views}
@@ -187,10 +195,17 @@ class MotionCompensation(Method):
                 raise UserError(f"rendering {pred.shape} and image {original.shape} differ in size",
                                 path=originals[rendering.name], fix="render at the training image size")
             flow = estimate_flow(estimator, pred, original, downsample=self.cfg.imc_flow_downsample, upsample=up)
+            mag = (flow ** 2).sum(-1) ** 0.5
+            keep = mag >= self.cfg.imc_min_flow
+            if self.cfg.imc_consistency:
+                back = estimate_flow(estimator, original, pred, downsample=self.cfg.imc_flow_downsample, upsample=up)
+                keep &= consistency_mask(flow, back)
+            if not keep.all():
+                flow = np.where(keep[..., None], flow, np.float32(0))
             warped = warp(original, flow)
             write_image(files[rendering.name], warped)
-            mag = (flow ** 2).sum(-1) ** 0.5
-            stats.append({"view": rendering.name, "mean_flow_px": float(mag.mean()), "max_flow_px": float(mag.max())})
+            stats.append({"view": rendering.name, "mean_flow_px": float(mag.mean()), "max_flow_px": float(mag.max()),
+                          "kept_fraction": float(keep.mean())})
             if i < self.cfg.viz_views:
                 stem = Path(rendering.name).stem
                 write_image(viz / f"{stem}_render.png", pred)
@@ -198,7 +213,8 @@ class MotionCompensation(Method):
                 write_image(viz / f"{stem}_flow.png", flow_to_color(flow))
         (it_dir / WARP_MARKER).write_text(json.dumps({"flow": self.cfg.imc_flow,
                                                       "downsample": self.cfg.imc_flow_downsample,
-                                                      "upsample": up,
+                                                      "upsample": up, "min_flow_px": self.cfg.imc_min_flow,
+                                                      "consistency": self.cfg.imc_consistency,
                                                       "views": stats}, indent=1))
         return files
 
