@@ -8,8 +8,12 @@ with the paper's flow-warped metrics. Prints, per scene and on average, the cano
 the loop and the GS steps and wall time each schedule needs to reach 90% of the cold-restart
 gain (canonical LPIPS where its weights are present, else canonical PSNR).
 
-    .venv/bin/python benchmarks/imc_experiment.py --scenes data/small/* --out leaderboard/records/imc-small \\
-        --iterations 5 --preset small [--steps 1500] [--warm-fraction 0.25]
+    .venv/bin/python benchmarks/imc_experiment.py --scenes data/small/* --out runs/imc-small \\
+        --iterations 5 --preset small [--steps 1500] [--warm-fraction 0.25] [--runs warm cold no-warp gated]
+
+``--runs no-warp gated`` adds two warm-start variants: the same refits on the original images
+(the control: what the extra steps alone do) and the loop with the flow gates on
+(``imc_min_flow = 0.5`` px and ``imc_consistency``).
 
 Records go to OUT/records (readable by `plantbench report OUT/records`).
 """
@@ -27,6 +31,11 @@ from plantbench.bench.runner import EvalOptions, run_eval
 from plantbench.data.layout import load_scene
 
 WARM, COLD = "GS+Ours", "GS+Ours (cold)"
+# warm-start variants (--runs no-warp gated): the same refits on the ORIGINAL images (every flow
+# rejected, so any gain is the extra steps), and the loop with the flow gates on
+CONTROLS = {"GS refit (no warp)": {"imc_min_flow": 1e9},
+            "GS+Ours (gated)": {"imc_min_flow": 0.5, "imc_consistency": True}}
+RUNS = {"warm": WARM, "cold": COLD, "no-warp": "GS refit (no warp)", "gated": "GS+Ours (gated)"}
 
 
 def loop_dir(out: Path, label: str, scene_dir: str, seed: int = 0) -> Path:
@@ -36,10 +45,10 @@ def loop_dir(out: Path, label: str, scene_dir: str, seed: int = 0) -> Path:
     return out / "models" / slug(label) / slug(sid) / f"seed{seed}" / "model"
 
 
-def share_first_iteration(out: Path, scenes: list[str]) -> None:
-    """Copy each scene's finished warm iteration 0 into the cold run (where it has none yet)."""
+def share_first_iteration(out: Path, scenes: list[str], label: str) -> None:
+    """Copy each scene's finished warm iteration 0 into run ``label`` (where it has none yet)."""
     for d in scenes:
-        src, dst = loop_dir(out, WARM, d) / "iter_0000", loop_dir(out, COLD, d) / "iter_0000"
+        src, dst = loop_dir(out, WARM, d) / "iter_0000", loop_dir(out, label, d) / "iter_0000"
         if (src / "fit.json").is_file() and not dst.exists():
             shutil.copytree(src, dst.with_name(dst.name + ".tmp"), dirs_exist_ok=True)
             dst.with_name(dst.name + ".tmp").rename(dst)
@@ -82,20 +91,25 @@ def main() -> None:
     ap.add_argument("--flow", default="dis-medium")
     ap.add_argument("--metrics", nargs="+", default=["psnr", "ssim", "lpips"])
     ap.add_argument("--no-share-first", action="store_true", help="fit iteration 0 of the cold run again")
+    ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=["warm", "cold"],
+                    help="which runs (the table reads every record in OUT); warm runs first")
     ap.add_argument("--overwrite", action="store_true",
                     help="replace records made with another config (finished iterations are re-scored, not refit)")
     args = ap.parse_args()
     out = Path(args.out)
     opts = EvalOptions(metrics=tuple(args.metrics), flow=args.flow, steps=args.steps)
     base = {"preset": args.preset, "iterations": args.iterations, "imc_flow": args.flow}
-    warm = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": True,
-                                                        "warm_fraction": args.warm_fraction},
-                    label=WARM, options=opts, overwrite=args.overwrite)
-    if not args.no_share_first:
-        share_first_iteration(out, args.scenes)
-    cold = run_eval("gs+imc", args.scenes, out, config={**base, "warm_start": False},
-                    label=COLD, options=opts, overwrite=args.overwrite)
-    for s in (warm, cold):
+    warm_cfg = {**base, "warm_start": True, "warm_fraction": args.warm_fraction}
+    configs = {WARM: warm_cfg, COLD: {**base, "warm_start": False},
+               **{label: {**warm_cfg, **extra} for label, extra in CONTROLS.items()}}
+    summaries = []
+    for label in [RUNS[r] for r in RUNS if r in args.runs]:
+        config = configs[label]
+        if label != WARM and not args.no_share_first:
+            share_first_iteration(out, args.scenes, label)
+        summaries.append(run_eval("gs+imc", args.scenes, out, config=config, label=label, options=opts,
+                                  overwrite=args.overwrite))
+    for s in summaries:
         for job, err in s.failed:
             print(f"FAILED {job.label} {job.scene_dir}: {err.splitlines()[0]}", file=sys.stderr)
 
@@ -108,9 +122,10 @@ def main() -> None:
 
     print(f"\nmetric: {key} ({'higher' if higher else 'lower'} is better); "
           f"M = {args.iterations}, warm refits at {args.warm_fraction:.2f} x the first fit's steps\n")
-    print("| scene | GS | cold M | warm M | cold: it / steps / s to 90% | warm: it / steps / s to 90% |"
-          " warped PSNR GS -> warm M |")
-    print("|---|---|---|---|---|---|---|")
+    extra = [label for label in CONTROLS if any(label in labels for labels in by_scene.values())]
+    print("| scene | GS | cold M | warm M | " + "".join(f"{label} M | " for label in extra)
+          + "cold: it / steps / s to 90% | warm: it / steps / s to 90% | warped PSNR GS -> warm M |")
+    print("|---" * (7 + len(extra)) + "|")
     ratios_steps, ratios_time = [], []
     for sid, labels in sorted(by_scene.items()):
         c, w = curve(labels.get(COLD, []), key), curve(labels.get(WARM, []), key)
@@ -127,7 +142,9 @@ def main() -> None:
         if tc and tw:
             ratios_steps.append(tw[1] / tc[1])
             ratios_time.append(tw[2] / tc[2])
-        print(f"| {sid} | {v0:.4f} | {vc:.4f} | {vw:.4f} | {fmt(tc, useful)} | {fmt(tw, useful)} "
+        ctrl = "".join(f"{curve(labels[label], key)[-1][1]:.4f} | " if labels.get(label) else "- | "
+                       for label in extra)
+        print(f"| {sid} | {v0:.4f} | {vc:.4f} | {vw:.4f} | {ctrl}{fmt(tc, useful)} | {fmt(tw, useful)} "
               f"| {wp[0][1]:.2f} -> {wp[-1][1]:.2f} |")
     if ratios_steps:
         print(f"\nwarm / cold to reach 90% of the cold gain: steps x{statistics.mean(ratios_steps):.2f}, "
