@@ -149,6 +149,26 @@ def main() -> None:
     if ratios_steps:
         print(f"\nwarm / cold to reach 90% of the cold gain: steps x{statistics.mean(ratios_steps):.2f}, "
               f"wall time x{statistics.mean(ratios_time):.2f} (mean over {len(ratios_steps)} scenes)")
+    print_costs(by_scene, key)
+
+
+def print_costs(by_scene: dict[str, dict[str, list[dict]]], key: str) -> None:
+    """Per run and scene: change of ``key`` from iteration 0 to the last, and what it cost
+    (GS steps and fit seconds summed over iterations, iteration 0 included)."""
+    print(f"\n| run | scene | {key}: it 0 -> last (change) | novel-view psnr_canonical: it 0 -> last |"
+          " GS steps | fit s |")
+    print("|---|---|---|---|---|---|")
+    for label in [WARM, COLD, *CONTROLS]:
+        for sid, labels in sorted(by_scene.items()):
+            recs = sorted(labels.get(label, []), key=lambda r: r["iteration"])
+            if len(recs) < 2:
+                continue
+            a, b = (r["splits"]["input"]["mean"].get(key) for r in (recs[0], recs[-1]))
+            na, nb = (r["splits"].get("novel", {}).get("mean", {}).get("psnr_canonical") for r in (recs[0], recs[-1]))
+            nov = f"{na:.2f} -> {nb:.2f}" if na is not None and nb is not None else "-"
+            steps = sum(r["fit"]["steps"] or 0 for r in recs)
+            secs = sum(r["fit"]["seconds"] or 0.0 for r in recs)
+            print(f"| {label} | {sid} | {a:.3f} -> {b:.3f} ({b - a:+.3f}) | {nov} | {steps} | {secs:.0f} |")
 
 
 if __name__ == "__main__":
