@@ -203,3 +203,17 @@ def test_flow_gates_keep_the_originals_where_the_flow_is_short_or_inconsistent(s
     assert info["consistency"] is True and all(0.0 < v["kept_fraction"] <= 1.0 for v in info["views"])
     with pytest.raises(UserError, match="imc_min_flow >= 0"):
         cls({"imc_min_flow": -1})
+
+
+def test_iterations_of_another_config_are_never_resumed(scene_dir, tmp_path):
+    BlurMethod.calls, BlurMethod.fail_on_call = 0, None
+    cls = MotionCompensation.wrap(BlurMethod)
+    run_eval(cls, [scene_dir], tmp_path / "out", config={"iterations": 1, "imc_flow": "dis-fast"}, options=OPTS)
+    assert BlurMethod.calls == 2
+    loop = next((tmp_path / "out" / "models").rglob("loop.json"))
+    assert json.loads(loop.read_text())["config"]["imc_flow"] == "dis-fast"
+    summary = run_eval(cls, [scene_dir], tmp_path / "out", config={"iterations": 1, "imc_flow": "dis-medium"},
+                       options=OPTS, overwrite=True)
+    assert not summary.failed and len(summary.written) == 2
+    assert BlurMethod.calls == 4  # both iterations refit, none taken over from the dis-fast run
+    assert json.loads(loop.read_text())["config"]["imc_flow"] == "dis-medium"

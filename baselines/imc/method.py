@@ -13,6 +13,8 @@ commands) always restart cold.
 
 Folder of a run (``model_dir``)::
 
+    loop.json                   config, budget, seed and image set of the run (another one's
+                                iterations are removed, never resumed)
     iter_0000/model/            the inner method's model folder (its own checkpoints)
     iter_0000/fit.json          written when the iteration is complete
     iter_0001/warped/*.png      the warped training images (complete when warped.json exists)
@@ -42,6 +44,7 @@ from plantbench.errors import UserError
 
 VERSION = "0.1.0"
 FIT_MARKER = "fit.json"
+LOOP_JSON = "loop.json"
 WARP_MARKER = "warped.json"
 
 
@@ -127,6 +130,8 @@ class MotionCompensation(Method):
         model_dir = Path(model_dir)
         originals = {v.name: Path(images[v.name]) if images and v.name in images else scene.image_path(v)
                      for v in scene.views}
+        self._claim(model_dir, {"config": self.describe()["config"], "steps": steps, "seed": seed,
+                                "images": {k: str(v) for k, v in sorted((images or {}).items())}})
         first_steps = None
         for k in self.planned_iterations():
             it_dir = model_dir / f"iter_{k:04d}"
@@ -151,6 +156,21 @@ class MotionCompensation(Method):
             if k == 0:
                 first_steps = fit.steps
             yield k, Path(fit.model_dir), fit
+
+    @staticmethod
+    def _claim(model_dir: Path, identity: dict) -> None:
+        """Write ``LOOP_JSON`` (what this loop folder is a run of); iterations left by a run with
+        another config, budget, seed or image set cannot be resumed and are removed."""
+        from plantbench.bench.records import jsonable, write_json_atomic
+
+        identity = json.loads(json.dumps(jsonable(identity)))
+        path = model_dir / LOOP_JSON
+        if path.is_file() and json.loads(path.read_text()) == identity:
+            return
+        if path.is_file():
+            for it_dir in model_dir.glob("iter_*"):
+                shutil.rmtree(it_dir)
+        write_json_atomic(path, identity)
 
     def fit(self, scene: Scene, model_dir: Path, *, images: Mapping[str, Path] | None = None,
             warm_start: Path | None = None, steps: int | None = None, seed: int = 0) -> FitResult:

@@ -27,10 +27,12 @@ def demo(out: str, iterations: int, preset: str, steps: int | None, cold_start: 
     runs = out_dir / "runs"
     options = EvalOptions(steps=steps)
     click.echo(f"[2/4] GS (preset {preset}) -> {runs}")
-    _check(run_eval("gs", scenes, runs, config={"preset": preset}, options=options))
+    # overwrite: records of an earlier demo with other settings are replaced, not an error
+    _check(run_eval("gs", scenes, runs, config={"preset": preset}, options=options, overwrite=True))
     click.echo(f"[3/4] GS+Ours-{iterations} ({'cold restart' if cold_start else 'warm start'})")
     _check(run_eval("gs+imc", scenes, runs, options=options, label="GS+Ours (cold)" if cold_start else None,
-                    config={"preset": preset, "iterations": iterations, "warm_start": not cold_start}))
+                    config={"preset": preset, "iterations": iterations, "warm_start": not cold_start},
+                    overwrite=True))
     click.echo("[4/4] scores")
     for mode, title in (("warped", "the paper's protocol: PSNR/SSIM/LPIPS flow-warped, FID direct"),
                         ("canonical", "against the canonical (motion-free) ground truth, no warping")):
