@@ -206,14 +206,19 @@ def test_flow_gates_keep_the_originals_where_the_flow_is_short_or_inconsistent(s
 
 
 def test_iterations_of_another_config_are_never_resumed(scene_dir, tmp_path):
+    """Iteration 0 depends on the inner fit only; later ones on the loop settings too."""
     BlurMethod.calls, BlurMethod.fail_on_call = 0, None
     cls = MotionCompensation.wrap(BlurMethod)
     run_eval(cls, [scene_dir], tmp_path / "out", config={"iterations": 1, "imc_flow": "dis-fast"}, options=OPTS)
     assert BlurMethod.calls == 2
-    loop = next((tmp_path / "out" / "models").rglob("loop.json"))
-    assert json.loads(loop.read_text())["config"]["imc_flow"] == "dis-fast"
+    ident = next((tmp_path / "out" / "models").rglob("iter_0001/identity.json"))
+    assert json.loads(ident.read_text())["loop"]["imc_flow"] == "dis-fast"
     summary = run_eval(cls, [scene_dir], tmp_path / "out", config={"iterations": 1, "imc_flow": "dis-medium"},
                        options=OPTS, overwrite=True)
     assert not summary.failed and len(summary.written) == 2
-    assert BlurMethod.calls == 4  # both iterations refit, none taken over from the dis-fast run
-    assert json.loads(loop.read_text())["config"]["imc_flow"] == "dis-medium"
+    assert BlurMethod.calls == 3  # iteration 0 (same inner fit) kept, iteration 1 refit
+    assert json.loads(ident.read_text())["loop"]["imc_flow"] == "dis-medium"
+    (ident.parent.parent / "iter_0000" / "identity.json").unlink()  # unknown origin: everything goes
+    summary = run_eval(cls, [scene_dir], tmp_path / "out", config={"iterations": 1, "imc_flow": "dis-fast"},
+                       options=OPTS, overwrite=True)
+    assert not summary.failed and BlurMethod.calls == 5

@@ -13,8 +13,10 @@ commands) always restart cold.
 
 Folder of a run (``model_dir``)::
 
-    loop.json                   config, budget, seed and image set of the run (another one's
-                                iterations are removed, never resumed)
+    iter_0000/identity.json     what the iteration is made from (written before it starts): the
+                                inner config, budget, seed and images, plus the loop settings
+                                from iteration 1 on; a folder without it or with another one is
+                                removed with every later iteration, never resumed
     iter_0000/model/            the inner method's model folder (its own checkpoints)
     iter_0000/fit.json          written when the iteration is complete
     iter_0001/warped/*.png      the warped training images (complete when warped.json exists)
@@ -44,7 +46,7 @@ from plantbench.errors import UserError
 
 VERSION = "0.1.0"
 FIT_MARKER = "fit.json"
-LOOP_JSON = "loop.json"
+IDENTITY = "identity.json"
 WARP_MARKER = "warped.json"
 
 
@@ -130,12 +132,15 @@ class MotionCompensation(Method):
         model_dir = Path(model_dir)
         originals = {v.name: Path(images[v.name]) if images and v.name in images else scene.image_path(v)
                      for v in scene.views}
-        self._claim(model_dir, {"config": self.describe()["config"], "steps": steps, "seed": seed,
-                                "images": {k: str(v) for k, v in sorted((images or {}).items())}})
+        first = {"inner": self.inner.describe()["config"], "steps": steps, "seed": seed,
+                 "images": {k: str(v) for k, v in sorted((images or {}).items())}}
+        loop = {k: v for k, v in asdict(self.cfg).items() if k not in ("iterations", "viz_views")}
         first_steps = None
         for k in self.planned_iterations():
             it_dir = model_dir / f"iter_{k:04d}"
             marker = it_dir / FIT_MARKER
+            self._claim(model_dir, k, {**first, "iteration": k, "loop": loop if k > 0 else None,
+                                       "warm": self.warm if k > 0 else None})
             if marker.is_file():
                 fit = _read_fit(marker)
             else:
@@ -158,18 +163,19 @@ class MotionCompensation(Method):
             yield k, Path(fit.model_dir), fit
 
     @staticmethod
-    def _claim(model_dir: Path, identity: dict) -> None:
-        """Write ``LOOP_JSON`` (what this loop folder is a run of); iterations left by a run with
-        another config, budget, seed or image set cannot be resumed and are removed."""
+    def _claim(model_dir: Path, k: int, identity: dict) -> None:
+        """Make ``iter_k`` an iteration of ``identity``: a folder left by another run (another
+        identity, or none) is removed with every later iteration; then ``IDENTITY`` is written."""
         from plantbench.bench.records import jsonable, write_json_atomic
 
         identity = json.loads(json.dumps(jsonable(identity)))
-        path = model_dir / LOOP_JSON
+        it_dir = model_dir / f"iter_{k:04d}"
+        path = it_dir / IDENTITY
         if path.is_file() and json.loads(path.read_text()) == identity:
             return
-        if path.is_file():
-            for it_dir in model_dir.glob("iter_*"):
-                shutil.rmtree(it_dir)
+        for old in model_dir.glob("iter_*"):
+            if old.name >= it_dir.name:
+                shutil.rmtree(old)
         write_json_atomic(path, identity)
 
     def fit(self, scene: Scene, model_dir: Path, *, images: Mapping[str, Path] | None = None,
