@@ -24,14 +24,13 @@ import argparse
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from baselines.imc.method import auto_upsample
 from plantbench.core.image import read_image
 from plantbench.data.layout import load_scene
 from plantbench.flow import estimate_flow, make_estimator, warp
-from plantbench.synth.groundtruth import load_ground_truth
+from plantbench.synth.groundtruth import load_ground_truth, moving_region
 
 
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
@@ -66,10 +65,7 @@ def main() -> None:
     names = [v.name for v in scene.views]
     originals = {n: read_image(scene.image_path(scene.view(n))) for n in names}
     canonical = {n: gt.canonical_images[n] for n in names}
-    moving = {}
-    for n in names:
-        diff = (np.abs(originals[n] - canonical[n]).max(-1) > 2 / 255).astype(np.uint8)
-        moving[n] = cv2.dilate(diff, np.ones((5, 5), np.uint8)) > 0
+    moving = {n: moving_region(originals[n], canonical[n]) for n in names}
 
     print(f"scene {args.scene.name}: {len(names)} training views, moving region "
           f"{100 * np.mean([m.mean() for m in moving.values()]):.1f} % of the pixels\n")

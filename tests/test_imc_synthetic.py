@@ -41,17 +41,14 @@ def one_leaf_scene(tmp_path_factory):
 def regions(scene_dir: Path, names: Sequence[str]) -> dict:
     """Per view: (moving-region mask, canonical image, original image); the region is where
     the observed and canonical renders differ, grown by 2 px (the leaf's shadow included)."""
-    import cv2
-
-    from plantbench.synth.groundtruth import load_ground_truth
+    from plantbench.synth.groundtruth import load_ground_truth, moving_region
 
     gt = load_ground_truth(scene_dir)
     out = {}
     for name in names:
         original = read_image(scene_dir / "images" / name)
         canonical = gt.canonical_images[name]
-        moving = (np.abs(original - canonical).max(-1) > 2 / 255).astype(np.uint8)
-        out[name] = (cv2.dilate(moving, np.ones((5, 5), np.uint8)) > 0, canonical, original)
+        out[name] = (moving_region(original, canonical), canonical, original)
     return out
 
 

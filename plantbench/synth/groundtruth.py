@@ -214,6 +214,18 @@ class GroundTruth:
         return out
 
 
+def moving_region(observed: np.ndarray, canonical: np.ndarray, threshold: float = 2 / 255,
+                  grow_px: int = 2) -> np.ndarray:
+    """(H, W) bool: where the observed and canonical (H, W, 3) images in [0, 1] differ by more
+    than ``threshold`` in any channel, grown by ``grow_px`` pixels (the moved parts and their
+    shadows)."""
+    import cv2
+
+    diff = (np.abs(observed - canonical).max(-1) > threshold).astype(np.uint8)
+    size = 2 * grow_px + 1
+    return cv2.dilate(diff, np.ones((size, size), np.uint8)) > 0
+
+
 def is_synthetic(scene_dir: str | Path) -> bool:
     """Whether a scene folder carries synthetic ground truth."""
     return (Path(scene_dir) / GT / "config.json").is_file()
