@@ -30,12 +30,8 @@ from baselines.imc.method import auto_upsample
 from plantbench.core.image import read_image
 from plantbench.data.layout import load_scene
 from plantbench.flow import estimate_flow, make_estimator, warp
+from plantbench.metrics import psnr
 from plantbench.synth.groundtruth import load_ground_truth, moving_region
-
-
-def psnr(a: np.ndarray, b: np.ndarray) -> float:
-    mse = float(np.mean((a - b) ** 2))
-    return float("inf") if mse == 0 else -10 * np.log10(mse)
 
 
 def row(name: str, images: dict[str, np.ndarray], originals: dict, canonical: dict, moving: dict) -> str:

@@ -26,8 +26,8 @@ import statistics
 import sys
 from pathlib import Path
 
-from plantbench.bench.records import read_records, slug
-from plantbench.bench.runner import EvalOptions, run_eval
+from plantbench.bench.records import read_records
+from plantbench.bench.runner import EvalOptions, model_folder, run_eval, scene_key
 from plantbench.data.layout import load_scene
 
 WARM, COLD = "GS+Ours", "GS+Ours (cold)"
@@ -40,9 +40,7 @@ RUNS = {"warm": WARM, "cold": COLD, "no-warp": "GS refit (no warp)", "gated": "G
 
 def loop_dir(out: Path, label: str, scene_dir: str, seed: int = 0) -> Path:
     """The +Ours loop folder the eval harness gives (label, scene, seed)."""
-    scene = load_scene(scene_dir)
-    sid = scene.scene_id or Path(scene.root).name
-    return out / "models" / slug(label) / slug(sid) / f"seed{seed}" / "model"
+    return model_folder(out, label, scene_key(load_scene(scene_dir)), seed) / "model"
 
 
 def share_first_iteration(out: Path, scenes: list[str], label: str) -> None:

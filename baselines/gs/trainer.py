@@ -55,8 +55,8 @@ def position_lr(step: int, cfg: GSConfig, extent: float, refine: bool = False) -
     return extent * math.exp(math.log(cfg.lr_position_init) * (1 - t) + math.log(cfg.lr_position_final) * t)
 
 
-def learning_rates(cfg: GSConfig, extent: float) -> dict[str, float]:
-    return {"means": position_lr(0, cfg, extent), "sh_dc": cfg.lr_sh_dc, "sh_rest": cfg.lr_sh_rest,
+def learning_rates(cfg: GSConfig, extent: float, refine: bool = False) -> dict[str, float]:
+    return {"means": position_lr(0, cfg, extent, refine), "sh_dc": cfg.lr_sh_dc, "sh_rest": cfg.lr_sh_rest,
             "opacity": cfg.lr_opacity, "log_scales": cfg.lr_scaling, "quats": cfg.lr_rotation}
 
 
@@ -205,8 +205,7 @@ def train(scene: Scene, model_dir: str | Path, cfg: GSConfig, *, images: Mapping
     _, extent = scene.center_and_extent()
     extent = max(extent, 1e-6)
     refine = warm is not None and cfg.warm_refine
-    lrs = learning_rates(cfg, extent)
-    lrs["means"] = position_lr(0, cfg, extent, refine)
+    lrs = learning_rates(cfg, extent, refine)
     ckpt = model_dir / CHECKPOINT
     resumed_from = None
     if ckpt.is_file():

@@ -226,7 +226,7 @@ def evaluate_model(method: Method, scene: Scene, model_dir: str | Path, *, seed:
         "label": label or default_label(type(method)),
         "method": {"name": desc["name"], "version": str(desc["version"]), "config": jsonable(desc["config"]),
                    "config_hash": config_hash(desc["config"]), "preset": preset},
-        "scene": {"id": scene.scene_id or Path(scene.root).name, "checksum": checksum[0], "n_files": checksum[1],
+        "scene": {"id": scene_key(scene), "checksum": checksum[0], "n_files": checksum[1],
                   "n_views": len(scene.views), "crop": scene.crop, "plant": scene.plant, "date": scene.date},
         "seed": int(seed),
         "iteration": None if iteration is None else int(iteration),
@@ -317,10 +317,20 @@ def _method_class(method: str | type[Method]) -> type[Method]:
     return method
 
 
+def scene_key(scene: Scene) -> str:
+    """The id records and run folders use for a scene: its card's id, else its folder name."""
+    return scene.scene_id or Path(scene.root).name
+
+
+def model_folder(out: str | Path, label: str, scene_id: str, seed: int) -> Path:
+    """``OUT/models/LABEL/SCENE/seedS``: the folder holding a run's ``model/`` and ``fit.json``."""
+    return Path(out) / "models" / slug(label) / slug(scene_id) / f"seed{seed}"
+
+
 def _job_dirs(job: Job, scene_id: str) -> tuple[Path, Path]:
     """(folder holding model/ and fit.json, renders folder) of a job."""
-    base = Path(slug(job.label)) / slug(scene_id) / f"seed{job.seed}"
-    return job.out / "models" / base, job.out / "renders" / base
+    models = model_folder(job.out, job.label, scene_id, job.seed)
+    return models, job.out / "renders" / models.relative_to(job.out / "models")
 
 
 def _check_state(path: Path, chash: str, checksum: str, overwrite: bool) -> bool:
@@ -381,7 +391,7 @@ def run_job(job: Job, context: RunContext | None = None) -> JobResult:
     t = time.perf_counter()
     checksum = scene_checksum(scene, cache)
     cache.save()
-    scene_id = scene.scene_id or Path(scene.root).name
+    scene_id = scene_key(scene)
     model_base, render_base = _job_dirs(job, scene_id)
     result = JobResult(job)
 

@@ -113,14 +113,7 @@ def synth(out, suite, config_file, list_suites, crop, growth, wind, seed, size, 
             raise click.UsageError("--name applies to single scenes, not suites")
         chosen = load_suite(suite, over)
         if only:
-            import dataclasses
-
-            names = [n.strip() for n in only.split(",") if n.strip()]
-            unknown = [n for n in names if n not in {c.name for c in chosen.scenes}]
-            if unknown:
-                raise UserError(f"no scene {', '.join(unknown)} in suite {chosen.name}", path=chosen.path,
-                                fix=f"choose from {', '.join(c.name for c in chosen.scenes)}")
-            chosen = dataclasses.replace(chosen, scenes=tuple(c for c in chosen.scenes if c.name in names))
+            chosen = chosen.only([n.strip() for n in only.split(",") if n.strip()])
         results = render_suite(chosen, out, progress=progress, command=command)
     else:
         base = SceneConfig()

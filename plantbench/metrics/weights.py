@@ -64,12 +64,11 @@ class MissingWeightsError(UserError):
         self.entry = entry
         self.problem = problem or f"missing weights for {entry.used_by}"
         super().__init__(
-            problem or f"missing weights for {entry.used_by}",
+            self.problem,
             path=path,
             fix=f"download {entry.url} into {path.parent} (or run `plantbench weights --download "
                 f"--only {entry.key}`, or pass --weights-dir)",
         )
-
 
     @property
     def reason(self) -> str:

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import itertools
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from plantbench.errors import UserError
@@ -47,6 +47,15 @@ class Suite:
     description: str
     path: Path
     scenes: tuple[SceneConfig, ...]
+
+    def only(self, names: list[str]) -> Suite:
+        """This suite with just the scenes ``names`` (in suite order); unknown names are a UserError."""
+        known = [c.name for c in self.scenes]
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise UserError(f"no scene {', '.join(unknown)} in suite {self.name}", path=self.path,
+                            fix=f"choose from {', '.join(known)}")
+        return replace(self, scenes=tuple(c for c in self.scenes if c.name in names))
 
 
 def available_suites() -> list[str]:
