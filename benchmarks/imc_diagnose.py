@@ -12,10 +12,13 @@ rendering):
 
 The oracle row bounds what the flow and warp can do with a perfect rendering; the gap between
 it and an iteration's row is the rendering's share (a blurred or wrong rendering pulls the
-originals towards its own errors).
+originals towards its own errors). ``--quality-sweep`` measures where the line lies: it warps
+the originals into targets ``canonical + a * (rendering_0 - canonical)`` for a in 0 .. 1,
+i.e. renderings whose error has the shape of the iteration-0 GS error at a fraction ``a`` of
+its size, and prints each target's PSNR next to that of its warped set.
 
     .venv/bin/python benchmarks/imc_diagnose.py --scene data/small/sugar_beet-high \\
-        --run runs/imc/models/gs-ours/sugar_beet-high/seed0/model [--flow dis-medium]
+        --run runs/imc/models/gs-ours/sugar_beet-high/seed0/model [--flow dis-medium] [--quality-sweep]
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from baselines.imc.method import auto_upsample
+from plantbench.bench.method import cameras_of
+from plantbench.bench.registry import get_method
 from plantbench.core.image import read_image
 from plantbench.data.layout import load_scene
 from plantbench.flow import estimate_flow, make_estimator, warp
@@ -54,6 +59,9 @@ def main() -> None:
     ap.add_argument("--scene", required=True, type=Path)
     ap.add_argument("--run", required=True, type=Path, help="the +Ours loop folder with iter_XXXX/")
     ap.add_argument("--flow", default="dis-medium", help="flow backend of the oracle row (the loop's own)")
+    ap.add_argument("--quality-sweep", nargs="*", type=float, metavar="A",
+                    help="warp into canonical + A * (iteration-0 rendering - canonical); default A = 0 .25 .5 .75 1")
+    ap.add_argument("--method", default="gs", help="inner method of the run (renders iteration 0)")
     args = ap.parse_args()
 
     scene = load_scene(args.scene)
@@ -72,9 +80,12 @@ def main() -> None:
 
     width = scene.cameras[scene.views[0].camera_id].width
     estimator, up = make_estimator(args.flow), auto_upsample(width)
-    oracle = {n: warp(originals[n], estimate_flow(estimator, canonical[n], originals[n], upsample=up)) for n in names}
-    print(row(f"oracle: originals warped into the canonical images ({args.flow}, x{up})", oracle, originals,
-              canonical, moving))
+
+    def warped_into(targets: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {n: warp(originals[n], estimate_flow(estimator, targets[n], originals[n], upsample=up)) for n in names}
+
+    print(row(f"oracle: originals warped into the canonical images ({args.flow}, x{up})", warped_into(canonical),
+              originals, canonical, moving))
 
     for it_dir in sorted(args.run.glob("iter_*")):
         if not (it_dir / "warped.json").is_file():
@@ -84,6 +95,23 @@ def main() -> None:
         warped = {n: read_image(it_dir / "warped" / Path(n).with_suffix(".png").name) for n in names}
         print(row(f"{it_dir.name}: originals warped into the renderings (mean flow {flow:.2f} px)", warped,
                   originals, canonical, moving))
+
+    if args.quality_sweep is not None:
+        quality_sweep(args, scene, names, originals, canonical, moving, warped_into)
+
+
+def quality_sweep(args, scene, names, originals, canonical, moving, warped_into) -> None:
+    """Rows for targets between the canonical images (a = 0) and the iteration-0 renderings (a = 1)."""
+    method = get_method(args.method)()
+    render0 = {r.name: r.color for r in method.render(args.run / "iter_0000" / "model", cameras_of(scene))}
+    alphas = args.quality_sweep or [0.0, 0.25, 0.5, 0.75, 1.0]
+    print("\n| target a | target PSNR vs canonical (dB) | warped set PSNR vs canonical (dB) |"
+          " moving region: mean abs vs canonical | static pixels: mean abs edit |")
+    print("|---|---|---|---|---|")
+    for a in alphas:
+        target = {n: np.clip(canonical[n] + a * (render0[n] - canonical[n]), 0, 1).astype(np.float32) for n in names}
+        tp = np.mean([psnr(target[n], canonical[n]) for n in names]) if a > 0 else float("inf")
+        print(f"| {a:.2f} | {tp:.2f} " + row("", warped_into(target), originals, canonical, moving)[3:])
 
 
 if __name__ == "__main__":
