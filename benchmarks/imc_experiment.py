@@ -15,7 +15,14 @@ gain (canonical LPIPS where its weights are present, else canonical PSNR).
 (the control: what the extra steps alone do) and the loop with the flow gates on
 (``imc_min_flow = 0.5`` px and ``imc_consistency``).
 
-Records go to OUT/records (readable by `plantbench report OUT/records`).
+Records go to OUT/records (readable by `plantbench report OUT/records`). ``--table-only
+RECORDS...`` prints the tables of existing records and runs nothing, e.g. of the committed ones:
+
+    .venv/bin/python benchmarks/imc_experiment.py --table-only leaderboard/imc-small/records
+
+The last column of the first table, warm minus control, is what the motion compensation itself
+does (the control refits the same steps on the original images); it is averaged per wind level
+(the scene name's last ``-`` part).
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ WARM, COLD = "GS+Ours", "GS+Ours (cold)"
 # rejected, so any gain is the extra steps), and the loop with the flow gates on
 CONTROLS = {"GS refit (no warp)": {"imc_min_flow": 1e9},
             "GS+Ours (gated)": {"imc_min_flow": 0.5, "imc_consistency": True}}
+CONTROL = "GS refit (no warp)"
 RUNS = {"warm": WARM, "cold": COLD, "no-warp": "GS refit (no warp)", "gated": "GS+Ours (gated)"}
 
 
@@ -80,8 +88,10 @@ def fmt(t, useful: bool) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenes", nargs="+", required=True)
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--scenes", nargs="+")
+    ap.add_argument("--out")
+    ap.add_argument("--table-only", nargs="+", metavar="RECORDS", type=Path,
+                    help="print the tables of existing records (e.g. leaderboard/imc-small/records), run nothing")
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--preset", default="small")
     ap.add_argument("--steps", type=int, default=None)
@@ -94,6 +104,11 @@ def main() -> None:
     ap.add_argument("--overwrite", action="store_true",
                     help="replace records made with another config (finished iterations are re-scored, not refit)")
     args = ap.parse_args()
+    if args.table_only:
+        print_tables(read_records(args.table_only))
+        return
+    if not (args.scenes and args.out):
+        ap.error("--scenes and --out are required unless --table-only is given")
     out = Path(args.out)
     opts = EvalOptions(metrics=tuple(args.metrics), flow=args.flow, steps=args.steps)
     base = {"preset": args.preset, "iterations": args.iterations, "imc_flow": args.flow}
@@ -111,39 +126,57 @@ def main() -> None:
         for job, err in s.failed:
             print(f"FAILED {job.label} {job.scene_dir}: {err.splitlines()[0]}", file=sys.stderr)
 
-    records = read_records([out / "records"])
+    print_tables(read_records([out / "records"]))
+
+
+def print_tables(records: list[dict]) -> None:
+    """Per scene: canonical value of GS and of each run's last iteration, and the GS steps and
+    seconds to 90 % of the cold-restart gain (where a cold run exists); then the cost table."""
     has_lpips = any(r["splits"]["input"]["mean"].get("lpips_canonical") is not None for r in records)
     key, higher = ("lpips_canonical", False) if has_lpips else ("psnr_canonical", True)
     by_scene: dict[str, dict[str, list[dict]]] = {}
     for r in records:
         by_scene.setdefault(r["scene"]["id"], {}).setdefault(r["label"], []).append(r)
+    last_it = max((r["iteration"] for r in records if r["label"] == WARM), default=0)
 
-    print(f"\nmetric: {key} ({'higher' if higher else 'lower'} is better); "
-          f"M = {args.iterations}, warm refits at {args.warm_fraction:.2f} x the first fit's steps\n")
-    extra = [label for label in CONTROLS if any(label in labels for labels in by_scene.values())]
-    print("| scene | GS | cold M | warm M | " + "".join(f"{label} M | " for label in extra)
-          + "cold: it / steps / s to 90% | warm: it / steps / s to 90% | warped PSNR GS -> warm M |")
-    print("|---" * (7 + len(extra)) + "|")
+    print(f"\nmetric: {key} ({'higher' if higher else 'lower'} is better); M = {last_it}\n")
+    labels_seen = [label for label in (COLD, WARM, *CONTROLS) if any(label in labels for labels in by_scene.values())]
+    print("| scene | GS | " + "".join(f"{label} M | " for label in labels_seen)
+          + "cold: it / steps / s to 90% | warm: it / steps / s to 90% | warped PSNR GS -> warm M | warm - control |")
+    print("|---" * (6 + len(labels_seen)) + "|")
+    effect: dict[str, list[float]] = {}  # wind level (scene name suffix) -> warm minus control at M
     ratios_steps, ratios_time = [], []
     for sid, labels in sorted(by_scene.items()):
-        c, w = curve(labels.get(COLD, []), key), curve(labels.get(WARM, []), key)
-        if not c or not w or c[0][1] is None:
+        w = curve(labels.get(WARM, []), key)
+        if not w or w[0][1] is None:
             continue
-        v0, vc, vw = c[0][1], c[-1][1], w[-1][1]
-        gain = vc - v0
-        target = v0 + 0.9 * gain
-        useful = (gain > 0) if higher else (gain < 0)
-        tc = cost_to_target(c, target, higher) if useful else None
-        tw = cost_to_target(w, target, higher) if useful else None
-        wp = curve(labels[WARM], "psnr_warped")
-
+        c = curve(labels.get(COLD, []), key)
+        v0 = w[0][1]
+        tc = tw = None
+        useful = False
+        if c:
+            gain = c[-1][1] - v0
+            useful = (gain > 0) if higher else (gain < 0)
+            if useful:
+                target = v0 + 0.9 * gain
+                tc, tw = cost_to_target(c, target, higher), cost_to_target(w, target, higher)
         if tc and tw:
             ratios_steps.append(tw[1] / tc[1])
             ratios_time.append(tw[2] / tc[2])
-        ctrl = "".join(f"{curve(labels[label], key)[-1][1]:.4f} | " if labels.get(label) else "- | "
-                       for label in extra)
-        print(f"| {sid} | {v0:.4f} | {vc:.4f} | {vw:.4f} | {ctrl}{fmt(tc, useful)} | {fmt(tw, useful)} "
-              f"| {wp[0][1]:.2f} -> {wp[-1][1]:.2f} |")
+        cells = "".join(f"{curve(labels[label], key)[-1][1]:.4f} | " if labels.get(label) else "- | "
+                        for label in labels_seen)
+        to90 = f"{fmt(tc, useful)} | {fmt(tw, useful)}" if c else "- (no cold run) | -"
+        wp = curve(labels[WARM], "psnr_warped")
+        delta = "-"
+        if labels.get(CONTROL):
+            d = w[-1][1] - curve(labels[CONTROL], key)[-1][1]
+            effect.setdefault(sid.rsplit("-", 1)[-1], []).append(d)
+            delta = f"{d:+.4f}"
+        print(f"| {sid} | {v0:.4f} | {cells}{to90} | {wp[0][1]:.2f} -> {wp[-1][1]:.2f} | {delta} |")
+    for level, ds in sorted(effect.items()):
+        print(f"\nwarm - control at wind {level}: mean {statistics.mean(ds):+.4f}, min {min(ds):+.4f}, "
+              f"max {max(ds):+.4f} ({len(ds)} scenes)", end="")
+    print()
     if ratios_steps:
         print(f"\nwarm / cold to reach 90% of the cold gain: steps x{statistics.mean(ratios_steps):.2f}, "
               f"wall time x{statistics.mean(ratios_time):.2f} (mean over {len(ratios_steps)} scenes)")
