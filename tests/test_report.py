@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import io
+import json
 import re
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -220,3 +222,19 @@ def test_missing_variant_takes_the_reason_of_its_cause(tmp_path):
     assert warped.values["fid"] == 5.0
     canon = build_table(recs, mode="canonical").rows[0]
     assert "no canonical ground truth" in canon.notes["ssim"]
+
+
+def test_committed_imc_small_records_validate_and_tabulate():
+    """leaderboard/imc-small holds what its README says: warm + control on the 15 small scenes,
+    cold + gated on 4, iterations 0..2, scored against the canonical truth."""
+    root = Path(__file__).resolve().parents[1] / "leaderboard" / "imc-small" / "records"
+    recs = records.read_records([root])
+    runs = {(r["label"], r["scene"]["id"]) for r in recs}
+    scenes = {sid for label, sid in runs if label == "GS+Ours"}
+    assert len(scenes) == 15 and {sid for label, sid in runs if label == "GS refit (no warp)"} == scenes
+    assert len({sid for label, sid in runs if label == "GS+Ours (cold)"}) == 4
+    assert sorted({r["iteration"] for r in recs}) == [0, 1, 2]
+    assert not any("/tmp" in json.dumps(r["command"]) for r in recs)
+    table, _ = make_report([root], mode="canonical", with_reported=False)
+    md = table.to_markdown()
+    assert "| GS+Ours-2 | measured | 15 | 15 |" in md
