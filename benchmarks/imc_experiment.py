@@ -40,10 +40,9 @@ from plantbench.data.layout import load_scene
 WARM, COLD = "GS+Ours", "GS+Ours (cold)"
 # warm-start variants (--runs no-warp gated): the same refits on the ORIGINAL images (every flow
 # rejected, so any gain is the extra steps), and the loop with the flow gates on
-CONTROLS = {"GS refit (no warp)": {"imc_min_flow": 1e9},
-            "GS+Ours (gated)": {"imc_min_flow": 0.5, "imc_consistency": True}}
-CONTROL = "GS refit (no warp)"
-RUNS = {"warm": WARM, "cold": COLD, "no-warp": "GS refit (no warp)", "gated": "GS+Ours (gated)"}
+CONTROL, GATED = "GS refit (no warp)", "GS+Ours (gated)"
+CONTROLS = {CONTROL: {"imc_min_flow": 1e9}, GATED: {"imc_min_flow": 0.5, "imc_consistency": True}}
+RUNS = {"warm": WARM, "cold": COLD, "no-warp": CONTROL, "gated": GATED}
 
 
 def loop_dir(out: Path, label: str, scene_dir: str, seed: int = 0) -> Path:
