@@ -224,9 +224,15 @@ def test_missing_variant_takes_the_reason_of_its_cause(tmp_path):
     assert "no canonical ground truth" in canon.notes["ssim"]
 
 
-def test_committed_imc_small_records_validate_and_tabulate():
+def test_committed_leaderboard_records_validate_and_name_no_scratch_paths():
+    recs = records.read_records([Path(__file__).resolve().parents[1] / "leaderboard"])
+    assert len(recs) > 100
+    assert not any("/tmp" in json.dumps(r) for r in recs)
+
+
+def test_committed_imc_small_records_cover_the_suite():
     """leaderboard/imc-small holds what its README says: warm + control on the 15 small scenes,
-    cold + gated on 4, iterations 0..2, scored against the canonical truth."""
+    cold on 4, iterations 0..2, scored against the canonical truth."""
     root = Path(__file__).resolve().parents[1] / "leaderboard" / "imc-small" / "records"
     recs = records.read_records([root])
     runs = {(r["label"], r["scene"]["id"]) for r in recs}
@@ -234,7 +240,5 @@ def test_committed_imc_small_records_validate_and_tabulate():
     assert len(scenes) == 15 and {sid for label, sid in runs if label == "GS refit (no warp)"} == scenes
     assert len({sid for label, sid in runs if label == "GS+Ours (cold)"}) == 4
     assert sorted({r["iteration"] for r in recs}) == [0, 1, 2]
-    assert not any("/tmp" in json.dumps(r["command"]) for r in recs)
     table, _ = make_report([root], mode="canonical", with_reported=False)
-    md = table.to_markdown()
-    assert "| GS+Ours-2 | measured | 15 | 15 |" in md
+    assert "| GS+Ours-2 | measured | 15 | 15 |" in table.to_markdown()
