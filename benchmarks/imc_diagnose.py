@@ -39,7 +39,8 @@ from plantbench.metrics import psnr
 from plantbench.synth.groundtruth import load_ground_truth, moving_region
 
 
-def row(name: str, images: dict[str, np.ndarray], originals: dict, canonical: dict, moving: dict) -> str:
+def cells(images: dict[str, np.ndarray], originals: dict, canonical: dict, moving: dict) -> str:
+    """'PSNR | moving-region error | static edit |' of one training set (markdown cells)."""
     p, inside, outside = [], [], []
     for v, img in images.items():
         p.append(psnr(img, canonical[v]))
@@ -51,7 +52,7 @@ def row(name: str, images: dict[str, np.ndarray], originals: dict, canonical: di
     fin = [x for x in p if np.isfinite(x)]
     ps = f"{np.mean(fin):.2f}" if fin else "inf"
     ins = f"{np.mean(inside):.4f}" if inside else "- (no motion)"
-    return f"| {name} | {ps} | {ins} | {np.mean(outside):.4f} |"
+    return f"{ps} | {ins} | {np.mean(outside):.4f} |"
 
 
 def main() -> None:
@@ -76,7 +77,7 @@ def main() -> None:
     print("| training set | PSNR vs canonical (dB) | moving region: mean abs vs canonical |"
           " static pixels: mean abs edit |")
     print("|---|---|---|---|")
-    print(row("originals", originals, originals, canonical, moving))
+    print(f"| originals | {cells(originals, originals, canonical, moving)}")
 
     width = scene.cameras[scene.views[0].camera_id].width
     estimator, up = make_estimator(args.flow), auto_upsample(width)
@@ -84,8 +85,8 @@ def main() -> None:
     def warped_into(targets: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {n: warp(originals[n], estimate_flow(estimator, targets[n], originals[n], upsample=up)) for n in names}
 
-    print(row(f"oracle: originals warped into the canonical images ({args.flow}, x{up})", warped_into(canonical),
-              originals, canonical, moving))
+    print(f"| oracle: originals warped into the canonical images ({args.flow}, x{up}) | "
+          f"{cells(warped_into(canonical), originals, canonical, moving)}")
 
     for it_dir in sorted(args.run.glob("iter_*")):
         if not (it_dir / "warped.json").is_file():
@@ -93,8 +94,8 @@ def main() -> None:
         info = json.loads((it_dir / "warped.json").read_text())
         flow = np.mean([v["mean_flow_px"] for v in info["views"]])
         warped = {n: read_image(it_dir / "warped" / Path(n).with_suffix(".png").name) for n in names}
-        print(row(f"{it_dir.name}: originals warped into the renderings (mean flow {flow:.2f} px)", warped,
-                  originals, canonical, moving))
+        print(f"| {it_dir.name}: originals warped into the renderings (mean flow {flow:.2f} px) | "
+              f"{cells(warped, originals, canonical, moving)}")
 
     if args.quality_sweep is not None:
         quality_sweep(args, scene, names, originals, canonical, moving, warped_into)
@@ -110,8 +111,8 @@ def quality_sweep(args, scene, names, originals, canonical, moving, warped_into)
     print("|---|---|---|---|---|")
     for a in alphas:
         target = {n: np.clip(canonical[n] + a * (render0[n] - canonical[n]), 0, 1).astype(np.float32) for n in names}
-        tp = np.mean([psnr(target[n], canonical[n]) for n in names]) if a > 0 else float("inf")
-        print(f"| {a:.2f} | {tp:.2f} " + row("", warped_into(target), originals, canonical, moving)[3:])
+        tp = np.mean([psnr(target[n], canonical[n]) for n in names])
+        print(f"| {a:.2f} | {tp:.2f} | {cells(warped_into(target), originals, canonical, moving)}")
 
 
 if __name__ == "__main__":

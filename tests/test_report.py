@@ -224,8 +224,11 @@ def test_missing_variant_takes_the_reason_of_its_cause(tmp_path):
     assert "no canonical ground truth" in canon.notes["ssim"]
 
 
+LEADERBOARD = Path(__file__).resolve().parents[1] / "leaderboard"
+
+
 def test_committed_leaderboard_records_validate_and_name_no_scratch_paths():
-    recs = records.read_records([Path(__file__).resolve().parents[1] / "leaderboard"])
+    recs = records.read_records([LEADERBOARD])
     assert len(recs) > 100
     assert not any("/tmp" in json.dumps(r) for r in recs)
 
@@ -233,7 +236,7 @@ def test_committed_leaderboard_records_validate_and_name_no_scratch_paths():
 def test_committed_imc_small_records_cover_the_suite():
     """leaderboard/imc-small holds what its README says: warm + control on the 15 small scenes,
     cold on 4, iterations 0..2, scored against the canonical truth."""
-    root = Path(__file__).resolve().parents[1] / "leaderboard" / "imc-small" / "records"
+    root = LEADERBOARD / "imc-small" / "records"
     recs = records.read_records([root])
     runs = {(r["label"], r["scene"]["id"]) for r in recs}
     scenes = {sid for label, sid in runs if label == "GS+Ours"}
